@@ -1,0 +1,75 @@
+"""open_loop_node: answers every measurement with constant coil voltages.
+
+The smallest client of CONTRACT.md: for each new sample n on
+/emv/measurement it publishes /emv/voltage_command (n, u_l, u_u) once
+(a re-published sample is not answered twice).  Useful to drive the plant
+without a controller, e.g. a free flight or a pull onto a seat, and as the
+echo controller of the plant benchmark.  Stops after ``samples`` commands
+(0 = never).
+"""
+
+import math
+import sys
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from emv_plant.contract import EMV_QOS, MEASUREMENT, VOLTAGE_COMMAND
+
+__all__ = ['OpenLoopNode', 'main']
+
+
+class OpenLoopNode(Node):
+    """Constant-voltage lock-step client of the plant."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__('open_loop_node', **node_kwargs)
+        desc = ParameterDescriptor(dynamic_typing=True)
+        self.u = (float(self.declare_parameter('u_l', 0.0, desc).value),
+                  float(self.declare_parameter('u_u', 0.0, desc).value))
+        self.samples = int(self.declare_parameter('samples', 0, desc).value)
+        if not all(map(math.isfinite, self.u)) or self.samples < 0:
+            raise ValueError(f"parameters 'u_l', 'u_u' must be finite V and 'samples' >= 0, "
+                             f'got {self.u}, {self.samples}')
+        self.sent = 0
+        self.done = False
+        self._last_n = -1
+        self._cmd = VOLTAGE_COMMAND.message()
+        self._pub = self.create_publisher(type(self._cmd), VOLTAGE_COMMAND.topic, EMV_QOS)
+        self.create_subscription(type(MEASUREMENT.message()), MEASUREMENT.topic,
+                                 self._on_measurement, EMV_QOS)
+
+    def _on_measurement(self, msg):
+        n = msg.data[MEASUREMENT.i_n]
+        if n <= self._last_n or self.done:
+            return
+        self._last_n = n
+        self._pub.publish(VOLTAGE_COMMAND.pack((n,) + self.u, self._cmd))
+        self.sent += 1
+        self.done = self.samples and self.sent >= self.samples
+
+
+def main(args=None):
+    """Entry point of the ``open_loop_node`` executable."""
+    rclpy.init(args=args)
+    try:
+        node = OpenLoopNode()
+    except ValueError as err:
+        print(f'open_loop_node: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        while rclpy.ok() and not node.done:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

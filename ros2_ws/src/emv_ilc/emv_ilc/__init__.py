@@ -1,0 +1,1 @@
+"""EMV cycle-to-cycle learning (issue 4): SVD ILC core and supervisor node."""

@@ -1,0 +1,1 @@
+"""EMV plant side: actuator models, simulator, sensors and the plant node."""

@@ -1,0 +1,90 @@
+"""The interface every actuator model shares (pure Python, no ROS).
+
+A model holds one paper's equations in the wire convention of CONTRACT.md:
+``y`` = 0 at the spring-neutral midpoint, positive towards the upper (closing)
+coil, seats at ``+y_seat`` (upper, valve closed) and ``-y_seat`` (lower,
+valve open).  A model whose paper measures from a coil converts at this
+boundary.  States are plain float sequences ``(y, v, phi_l, phi_u, ...)``:
+numpy on a 4-element state costs ten times more than floats on the hot path.
+"""
+
+__all__ = ['ActuatorModel', 'ModelParameterError']
+
+
+class ModelParameterError(ValueError):
+    """A model parameter is outside its physical range."""
+
+
+class ActuatorModel:
+    """Two-coil electromagnetic valve actuator.
+
+    Subclasses set the class attributes and implement :meth:`derivatives`,
+    :meth:`currents`, :meth:`flux_from_current` and :meth:`coil_resistance`.
+    """
+
+    #: model name as selected by the plant node's ``model`` parameter
+    name = ''
+    #: paper the equations come from
+    reference = ''
+    #: seat position (m); the armature moves on ``[-y_seat, +y_seat]``
+    y_seat = 4.0e-3
+    #: moving mass (kg)
+    mass = 0.0
+    #: supply voltage of the paper's rig (V), the node's default clip
+    default_supply = 0.0
+    #: names of the state components
+    state_names = ('y', 'v', 'phi_l', 'phi_u')
+    #: fastest time constant the explicit integrator must resolve (s);
+    #: the simulator picks its substep from it
+    fastest_time_constant = 1.0e-3
+
+    def derivatives(self, s, u_l, u_u, f_ext):
+        """Return ds/dt for state ``s``, coil voltages and external force (N)."""
+        raise NotImplementedError
+
+    def currents(self, s):
+        """Return the coil currents ``(i_l, i_u)`` (A) of state ``s``."""
+        raise NotImplementedError
+
+    def flux_from_current(self, i, gap):
+        """Static flux linkage (Vs) of a coil carrying ``i`` at air gap ``gap`` (m).
+
+        This is the map a bench uses to reconstruct flux from measured
+        current and position (seed 002 Eq. (19), seed 003 Eq. (20)).
+        """
+        raise NotImplementedError
+
+    def coil_resistance(self):
+        """Return the coil resistance (Ohm)."""
+        raise NotImplementedError
+
+    def stiffness_rate(self, s):
+        """Largest local decay rate (1/s) of state ``s``; default: constant."""
+        return 1.0 / self.fastest_time_constant
+
+    # -- derived helpers shared by all models -------------------------------
+
+    def gaps(self, y):
+        """Air gaps ``(lower, upper)`` (m) at position ``y``."""
+        return y + self.y_seat, self.y_seat - y
+
+    def seated_state(self, seat, hold_voltage):
+        """State at rest on ``seat`` (+1 upper, -1 lower) with the held coil
+        at the steady-state flux of ``hold_voltage`` (0: no flux)."""
+        y = seat * self.y_seat
+        i_hold = hold_voltage / self.coil_resistance()
+        s = [y, 0.0] + [0.0] * (len(self.state_names) - 2)
+        s[3 if seat > 0 else 2] = self.coil_state(i_hold, 0.0)
+        return s
+
+    def coil_state(self, i, gap):
+        """Coil state component for current ``i`` at ``gap`` (default: its flux)."""
+        return self.flux_from_current(i, gap)
+
+    def fluxes(self, s):
+        """Flux linkages ``(phi_l, phi_u)`` (Vs) of state ``s`` (default: states 2, 3)."""
+        return s[2], s[3]
+
+    def acceleration(self, s, u_l, u_u, f_ext):
+        """Armature acceleration (m/s^2) of state ``s``."""
+        return self.derivatives(s, u_l, u_u, f_ext)[1]

@@ -1,0 +1,106 @@
+"""The simulated bench behind plant_node, free of ROS: model, power stage,
+sensors, and the command rules of CONTRACT.md (lock-step and real time).
+"""
+
+import math
+from collections import Counter
+
+from emv_plant.actuator import Actuator
+from emv_plant.models import make_model
+from emv_plant.sensors import Sensors
+from emv_plant.simulator import Simulator
+
+__all__ = ['Plant', 'Rejected']
+
+
+class Rejected(ValueError):
+    """A voltage command that is not integrated; ``cause`` names why."""
+
+    def __init__(self, cause, text):
+        super().__init__(text)
+        self.cause = cause
+
+
+class Plant:
+    """Simulator + actuator + sensors built from checked plant_node parameters."""
+
+    def __init__(self, p):
+        options = {'eddy_currents': True} if p['eddy_currents'] else {}
+        self.model = make_model(p['model'], **options)
+        self.sim = Simulator(self.model, p['sample_time'], p['initial_state'],
+                             p['initial_hold_voltage'], p['gas_force_peak'], p['restitution'])
+        self.actuator = Actuator(p['supply_voltage'], p['pwm_bits'])
+        self.sensors = Sensors(self.model, p['sensor_noise'], p['seed'],
+                               p['position_noise_open'], p['position_noise_closed'],
+                               p['current_noise'], p['position_lsb'], p['current_lsb'],
+                               flux=p['flux_sensor'])
+        self.rejected = Counter()
+        self.late = 0
+        self.contacts = 0
+        self.held = (0.0, 0.0)
+        self._measurement = None
+
+    def measurement(self):
+        """``(n, t, y, i_l, i_u, phi_l, phi_u)`` read at the current sample.
+
+        The reading (and its noise) is drawn once per sample, so a re-published
+        sample is the same message.
+        """
+        if self._measurement is None or self._measurement[0] != self.sim.n:
+            sim = self.sim
+            self._measurement = (float(sim.n), sim.t) + self.sensors.read(sim.state)
+        return self._measurement
+
+    def _voltages(self, u_l, u_u):
+        return self.actuator.apply(u_l), self.actuator.apply(u_u)
+
+    def _check(self, n, u_l, u_u):
+        if not (math.isfinite(n) and math.isfinite(u_l) and math.isfinite(u_u)):
+            raise Rejected('non_finite', f'non-finite command n={n} u_l={u_l} u_u={u_u}')
+        if n != int(n):
+            raise Rejected('bad_index', f'sample index {n} is not an integer')
+
+    def command(self, n, u_l, u_u):
+        """Lock-step: integrate one sample if ``n`` is the awaited sample.
+
+        Returns the contacts inside the sample; raises :class:`Rejected`
+        (counted in :attr:`rejected`) otherwise.
+        """
+        try:
+            self._check(n, u_l, u_u)
+            if n < self.sim.n:
+                raise Rejected('stale', f'command for sample {int(n)}, awaiting {self.sim.n}')
+            if n > self.sim.n:
+                raise Rejected('future', f'command for sample {int(n)}, awaiting {self.sim.n}')
+        except Rejected as err:
+            self.rejected[err.cause] += 1
+            raise
+        self.held = self._voltages(u_l, u_u)
+        return self._step()
+
+    def hold(self, n, u_l, u_u):
+        """Real time: hold this command from now on; count it late if its sample
+        has passed."""
+        try:
+            self._check(n, u_l, u_u)
+        except Rejected as err:
+            self.rejected[err.cause] += 1
+            raise
+        if n < self.sim.n:
+            self.late += 1
+        self.held = self._voltages(u_l, u_u)
+
+    def tick(self):
+        """Real time: integrate one sample with the held command."""
+        return self._step()
+
+    def _step(self):
+        contacts = self.sim.step(*self.held)
+        self.contacts += len(contacts)
+        return contacts
+
+    def status(self):
+        """Counters for logs and diagnostics."""
+        return {'sample': self.sim.n, 'contacts': self.contacts,
+                'rejected': dict(self.rejected), 'late': self.late,
+                'clipped': self.actuator.clipped, 'stiff_samples': self.sim.stiff_samples}

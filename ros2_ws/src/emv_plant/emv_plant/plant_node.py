@@ -1,0 +1,187 @@
+"""plant_node: the simulated EMV actuator on the wire of CONTRACT.md.
+
+Lock-step (default): publish measurement n, wait for voltage command n,
+integrate one sample, publish n + 1.  While no command comes (discovery, or a
+controller restarting) the current measurement is re-published every
+``republish_period``.  Real time: a wall-clock timer integrates each sample
+with the last command held; late commands are counted.
+
+Run: ``ros2 run emv_plant plant_node --ros-args -p model:=peterson2006``
+(or ``install/emv_plant/lib/emv_plant/plant_node`` where no ``ros2`` CLI exists).
+"""
+
+import sys
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
+                                PLANT_TRUTH, VOLTAGE_COMMAND)
+from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
+from emv_plant.plant import Plant, Rejected
+
+__all__ = ['PlantNode', 'main']
+
+_RUNTIME = ('gas_force_peak',)
+_LOG_THROTTLE = 1.0   # s between repeated warnings of one kind
+
+
+class PlantNode(Node):
+    """Translate between the wire and :class:`emv_plant.plant.Plant`."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__('plant_node', **node_kwargs)
+        for spec in PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
+                description=f'{spec.description}; allowed: {spec.allowed}',
+                read_only=spec.name not in _RUNTIME, dynamic_typing=True))
+        self.params = check({s.name: self.get_parameter(s.name).value for s in PARAMETERS})
+        self.plant = Plant(self.params)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._clock_pub = self.create_publisher(Clock, CLOCK, EMV_QOS)
+        self._meas_pub = self.create_publisher(type(MEASUREMENT.message()), MEASUREMENT.topic,
+                                               EMV_QOS)
+        self._truth_pub = self.create_publisher(type(PLANT_TRUTH.message()), PLANT_TRUTH.topic,
+                                                EMV_QOS)
+        self._contact_pub = self.create_publisher(type(PLANT_CONTACT.message()),
+                                                  PLANT_CONTACT.topic, EMV_QOS)
+        self._clock_msg = Clock()
+        self._meas_msg = MEASUREMENT.message()
+        self._truth_msg = PLANT_TRUTH.message()
+        self._contact_msg = PLANT_CONTACT.message()
+        realtime = self.params['mode'] == 'realtime'
+        self.create_subscription(type(VOLTAGE_COMMAND.message()), VOLTAGE_COMMAND.topic,
+                                 self._on_realtime_command if realtime else self._on_command,
+                                 EMV_QOS)
+        self._last_progress = self.plant.sim.n
+        self._tick_times = []
+        if realtime:
+            self.create_timer(self.params['sample_time'], self._on_tick)
+        else:
+            self.create_timer(self.params['republish_period'], self._on_republish)
+        self.get_logger().info(
+            f"model {self.params['model']} ({self.plant.model.reference}), "
+            f"{self.params['mode']}, T = {self.params['sample_time']} s, supply "
+            f"{self.params['supply_voltage']} V, initial {self.params['initial_state']}")
+        self._publish_sample()
+
+    # -- wire -> plant --------------------------------------------------------
+
+    def _unpack(self, msg):
+        try:
+            return VOLTAGE_COMMAND.unpack(msg)
+        except FieldError as err:
+            self.plant.rejected[err.cause] += 1
+            self._warn_rejected(err.cause, err)
+            return None
+
+    def _warn_rejected(self, cause, err):
+        self.get_logger().warning(f'rejected voltage command ({cause}, '
+                                  f'{self.plant.rejected[cause]} so far): {err}',
+                                  throttle_duration_sec=_LOG_THROTTLE)
+
+    def _on_command(self, msg):
+        cmd = self._unpack(msg)
+        if cmd is None:
+            return
+        try:
+            contacts = self.plant.command(*cmd)
+        except Rejected as err:
+            self._warn_rejected(err.cause, err)
+            return
+        self._publish_contacts(contacts)
+        self._publish_sample()
+
+    def _on_realtime_command(self, msg):
+        cmd = self._unpack(msg)
+        if cmd is None:
+            return
+        try:
+            self.plant.hold(*cmd)
+        except Rejected as err:
+            self._warn_rejected(err.cause, err)
+
+    def _on_tick(self):
+        self._tick_times.append(time.perf_counter())
+        self._publish_contacts(self.plant.tick())
+        self._publish_sample()
+
+    def _on_republish(self):
+        n = self.plant.sim.n
+        if n == self._last_progress:
+            self._meas_pub.publish(MEASUREMENT.pack(self.plant.measurement(), self._meas_msg))
+        self._last_progress = n
+
+    def _on_set_parameters(self, params):
+        for p in params:
+            try:
+                value = check_one(p.name, p.value)
+            except (ParameterError, KeyError) as err:
+                return SetParametersResult(successful=False, reason=str(err))
+            if p.name == 'gas_force_peak':
+                self.plant.sim.gas_force_peak = value
+                self.get_logger().info(f'gas_force_peak set to {value} N')
+        return SetParametersResult(successful=True)
+
+    # -- plant -> wire --------------------------------------------------------
+
+    def _publish_contacts(self, contacts):
+        for c in contacts:
+            self._contact_pub.publish(PLANT_CONTACT.pack((c.t, c.v, float(c.seat)),
+                                                         self._contact_msg))
+            self.get_logger().info(f"impact on {'upper' if c.seat > 0 else 'lower'} seat "
+                                   f'at t = {c.t:.6f} s, v = {c.v:+.4f} m/s')
+
+    def _publish_sample(self):
+        sim = self.plant.sim
+        stamp = self._clock_msg.clock
+        stamp.sec, stamp.nanosec = divmod(round(sim.t * 1e9), 1_000_000_000)
+        self._clock_pub.publish(self._clock_msg)
+        self._truth_pub.publish(PLANT_TRUTH.pack(sim.truth(), self._truth_msg))
+        self._meas_pub.publish(MEASUREMENT.pack(self.plant.measurement(), self._meas_msg))
+
+    def report(self):
+        """Log the counters (and real-time timing) once, at shutdown."""
+        status = self.plant.status()
+        ticks = self._tick_times
+        if len(ticks) > 2:
+            periods = [b - a for a, b in zip(ticks, ticks[1:])]
+            mean = sum(periods) / len(periods)
+            jitter = (sum((p - mean) ** 2 for p in periods) / len(periods)) ** 0.5
+            status['achieved_period_s'] = mean
+            status['jitter_s'] = jitter
+        line = f'plant_node status: {status}'
+        if self.context.ok():
+            self.get_logger().info(line)
+        else:   # after Ctrl-C rclpy has shut the context down: no /rosout
+            print(line, file=sys.stderr)
+        return status
+
+
+def main(args=None):
+    """Entry point of the ``plant_node`` executable."""
+    rclpy.init(args=args)
+    try:
+        node = PlantNode()
+    except ParameterError as err:
+        print(f'plant_node: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.report()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

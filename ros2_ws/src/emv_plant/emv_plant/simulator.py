@@ -1,0 +1,236 @@
+"""Sampled simulation of an actuator model with seat contact and gas force.
+
+The simulator advances one sample period per :meth:`Simulator.step` under a
+zero-order hold of the two coil voltages.  Inside a sample it takes fixed
+classical Runge-Kutta (RK4) substeps in plain floats.  It is written by hand
+rather than with ``scipy.integrate.solve_ivp`` because the plant steps once
+per 0.1 ms sample on the testbench's hot path: ``solve_ivp`` costs about a
+millisecond per call, a hand-unrolled RK4 step some microseconds.  The test
+suite checks it against ``solve_ivp`` (DOP853, rtol 1e-12).
+
+Seat contact (both seats): when a substep carries the armature past a seat,
+the crossing instant is found inside that substep by root finding on the
+RK4 solution restarted from the substep's beginning (so the impact time and
+velocity have the integrator's accuracy, never a sample's rounding).  The
+impact is plastic by default (``restitution`` = 0); with ``restitution`` e > 0
+the armature rebounds with ``-e v`` until the rebound is slower than
+``min_bounce_velocity``.  A seated armature keeps ``y``, ``v = 0`` while its
+fluxes evolve, and leaves at the instant (again found by root finding) its
+acceleration points away from the seat, i.e. when the magnetic force drops
+below the spring (and gas) force.
+
+Gas force (seed 000 Sec. VII): during an opening flight (from leaving the
+upper seat until the armature is next seated) a force ``F_v`` acts on the
+valve, ``gas_force_peak`` at the upper seat falling linearly to zero at the
+lower seat.  Positive opposes opening.
+"""
+
+import math
+from collections import namedtuple
+
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+__all__ = ['Contact', 'Simulator', 'rk4_step']
+
+#: one impact on a seat: time (s), velocity (m/s, signed), seat (+1 upper, -1 lower)
+Contact = namedtuple('Contact', 't v seat')
+
+# RK4 is stable for h * rate < 2.78; 0.1 keeps the impact time within ~3e-8
+# relative of a tight reference at 0.1 ms samples (tests/test_integration.py)
+_DEFAULT_RATE_STEP = 0.1
+_MAX_SUBSTEPS = 32
+_RK4_STABLE = 2.5
+# root-finding tolerance on the event instant inside a substep (brentq minimum)
+_RTOL = 4.0 * 2.220446049250313e-16 + 1e-18
+
+
+def rk4_step(f, s, h):
+    """One classical Runge-Kutta step of ``ds/dt = f(s)`` from ``s`` over ``h``."""
+    k1 = f(s)
+    h2 = 0.5 * h
+    k2 = f([a + h2 * b for a, b in zip(s, k1)])
+    k3 = f([a + h2 * b for a, b in zip(s, k2)])
+    k4 = f([a + h * b for a, b in zip(s, k3)])
+    h6 = h / 6.0
+    return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+
+
+class Simulator:
+    """One actuator, stepped sample by sample.
+
+    Parameters
+    ----------
+    model : ActuatorModel
+    sample_time : float
+        Sample period (s) of the zero-order hold.
+    initial_state : {'closed', 'open'}
+        Seat the armature rests on at t = 0 (upper = closed).
+    initial_hold_voltage : float
+        The held coil starts at this voltage's steady-state flux; 0 means
+        released at t = 0 (the seed papers' idealisation).
+    gas_force_peak : float
+        Peak gas force (N, signed), see module docstring.
+    restitution : float
+        Coefficient of restitution at the seats, in [0, 1).
+    rate_step : float
+        Substep h is chosen so that h times the model's fastest local rate is
+        at most this (RK4 is stable below 2.78).
+    """
+
+    def __init__(self, model, sample_time=1.0e-4, initial_state='closed',
+                 initial_hold_voltage=0.0, gas_force_peak=0.0, restitution=0.0,
+                 min_bounce_velocity=1.0e-3, rate_step=_DEFAULT_RATE_STEP):
+        if not sample_time > 0.0:
+            raise ValueError(f'sample_time must be > 0 s, got {sample_time}')
+        if initial_state not in ('closed', 'open'):
+            raise ValueError(f"initial_state must be 'closed' or 'open', got {initial_state!r}")
+        if not 0.0 <= restitution < 1.0:
+            raise ValueError(f'restitution must be in [0, 1), got {restitution}')
+        self.model = model
+        self.sample_time = float(sample_time)
+        self.restitution = float(restitution)
+        self.min_bounce_velocity = float(min_bounce_velocity)
+        self.rate_step = float(rate_step)
+        self.gas_force_peak = float(gas_force_peak)
+        self.seat = 1 if initial_state == 'closed' else -1
+        self.state = model.seated_state(self.seat, float(initial_hold_voltage))
+        self.opening = False
+        self.n = 0
+        self.t = 0.0
+        self.substeps_taken = 0
+        #: samples that needed the stiff (Radau) integrator
+        self.stiff_samples = 0
+        self._u = (0.0, 0.0)
+
+    # -- forces ---------------------------------------------------------------
+
+    def gas_force(self, y):
+        """Gas force (N) on the valve at position ``y`` in the current phase."""
+        if not self.opening:
+            return 0.0
+        ys = self.model.y_seat
+        return self.gas_force_peak * (y + ys) / (2.0 * ys)
+
+    def _free_rhs(self, s):
+        u_l, u_u = self._u
+        return self.model.derivatives(s, u_l, u_u, self.gas_force(s[0]))
+
+    def _seated_rhs(self, s):
+        d = self._free_rhs(s)
+        return (0.0, 0.0) + tuple(d[2:])
+
+    def _pull_away(self, s):
+        """Acceleration of a seated armature, positive when it points off the seat."""
+        return -self.seat * self._free_rhs(s)[1]
+
+    # -- stepping -------------------------------------------------------------
+
+    def substeps(self):
+        """Number of RK4 substeps the coming sample needs (may exceed the cap)."""
+        rate = self.model.stiffness_rate(self.state)
+        return max(math.ceil(self.sample_time * rate / self.rate_step), 1)
+
+    def step(self, u_l, u_u):
+        """Advance one sample with coil voltages ``u_l``, ``u_u`` held.
+
+        Returns the list of :class:`Contact` impacts inside the sample.
+        """
+        self._u = (float(u_l), float(u_u))
+        t0 = self.n * self.sample_time
+        n_sub = self.substeps()
+        contacts = []
+        if n_sub <= _MAX_SUBSTEPS:
+            saved = (self.state, self.seat, self.opening)
+            h = self.sample_time / n_sub
+            for k in range(n_sub):
+                self._advance(t0 + k * h, h, contacts, self._rk4_segment)
+            # the rate can grow inside the sample (a coil saturating on the seat)
+            end_rate = self.model.stiffness_rate(self.state) * h
+            if end_rate < _RK4_STABLE and all(map(math.isfinite, self.state)):
+                self.substeps_taken += n_sub
+                self._finish_sample()
+                return contacts
+            self.state, self.seat, self.opening = saved
+            contacts = []
+        self._advance(t0, self.sample_time, contacts, self._stiff_segment)
+        self.stiff_samples += 1
+        self._finish_sample()
+        return contacts
+
+    def _finish_sample(self):
+        self.n += 1
+        self.t = self.n * self.sample_time
+
+    @staticmethod
+    def _rk4_segment(rhs, s0, h):
+        """Explicit segment: end state and interpolant (a restarted RK4 step)."""
+        return rk4_step(rhs, s0, h), lambda tau: rk4_step(rhs, s0, tau)
+
+    @staticmethod
+    def _stiff_segment(rhs, s0, h):
+        """Stiff segment by scipy's Radau IIA (L-stable) with its dense output.
+
+        Used where the model's local rate (a saturated coil of ``chung2007``)
+        would need more than the substep cap of explicit steps.
+        """
+        sol = solve_ivp(lambda t, s: rhs(s), (0.0, h), s0, method='Radau',
+                        rtol=1e-10, atol=1e-14, dense_output=True)
+        if not sol.success:
+            raise FloatingPointError(f'stiff integration failed: {sol.message}')
+        return sol.y[:, -1].tolist(), lambda tau: sol.sol(tau).tolist()
+
+    def _advance(self, t, h, contacts, segment):
+        """Advance ``h`` from time ``t``, handling seat events inside."""
+        while h > 0.0:
+            s0 = self.state
+            if self.seat:
+                s1, at = segment(self._seated_rhs, s0, h)
+                if self._pull_away(s1) <= 0.0:
+                    self.state = s1
+                    return
+                tau = 0.0
+                if self._pull_away(s0) <= 0.0:
+                    tau = brentq(lambda x: self._pull_away(at(x)), 0.0, h,
+                                 xtol=1e-16, rtol=_RTOL)
+                    s0 = at(tau)
+                self.state = list(s0)
+                if self.seat > 0:
+                    self.opening = True
+                self.seat = 0
+            else:
+                s1, at = segment(self._free_rhs, s0, h)
+                ys = self.model.y_seat
+                side = 1 if s1[0] >= ys else (-1 if s1[0] <= -ys else 0)
+                if not side:
+                    self.state = s1
+                    return
+                tau = brentq(lambda x: at(x)[0] - side * ys, 0.0, h,
+                             xtol=1e-16, rtol=_RTOL)
+                s = at(tau)
+                contacts.append(Contact(t + tau, s[1], side))
+                s[0] = side * ys
+                v_out = -self.restitution * s[1]
+                if abs(v_out) > self.min_bounce_velocity:
+                    s[1] = v_out
+                else:
+                    s[1] = 0.0
+                    self.seat = side
+                    self.opening = False
+                self.state = s
+            t += tau
+            h -= tau
+
+    # -- outputs --------------------------------------------------------------
+
+    def currents(self):
+        """True coil currents ``(i_l, i_u)`` (A)."""
+        return self.model.currents(self.state)
+
+    def truth(self):
+        """``(n, t, y, v, phi_l, phi_u, f_gas, seat)`` as in CONTRACT.md."""
+        s = self.state
+        phi_l, phi_u = self.model.fluxes(s)
+        return (self.n, self.t, s[0], s[1], phi_l, phi_u, self.gas_force(s[0]),
+                float(self.seat))
