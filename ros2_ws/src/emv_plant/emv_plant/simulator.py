@@ -45,6 +45,10 @@ _RK4_STABLE = 2.5
 _RTOL = 4.0 * 2.220446049250313e-16 + 1e-18
 
 
+class _TooStiff(ArithmeticError):
+    """An explicit step overflowed: the sample is redone implicitly."""
+
+
 def rk4_step(f, s, h):
     """One classical Runge-Kutta step of ``ds/dt = f(s)`` from ``s`` over ``h``."""
     k1 = f(s)
@@ -144,11 +148,14 @@ class Simulator:
         if n_sub <= _MAX_SUBSTEPS:
             saved = (self.state, self.seat, self.opening)
             h = self.sample_time / n_sub
-            for k in range(n_sub):
-                self._advance(t0 + k * h, h, contacts, self._rk4_segment)
-            # the rate can grow inside the sample (a coil saturating on the seat)
-            end_rate = self.model.stiffness_rate(self.state) * h
-            if end_rate < _RK4_STABLE and all(map(math.isfinite, self.state)):
+            try:
+                for k in range(n_sub):
+                    self._advance(t0 + k * h, h, contacts, self._rk4_segment)
+                # the rate can grow inside the sample (a coil saturating on the seat)
+                stable = self.model.stiffness_rate(self.state) * h < _RK4_STABLE
+            except _TooStiff:
+                stable = False
+            if stable:
                 self.substeps_taken += n_sub
                 self._finish_sample()
                 return contacts
@@ -166,7 +173,10 @@ class Simulator:
     @staticmethod
     def _rk4_segment(rhs, s0, h):
         """Explicit segment: end state and interpolant (a restarted RK4 step)."""
-        return rk4_step(rhs, s0, h), lambda tau: rk4_step(rhs, s0, tau)
+        s1 = rk4_step(rhs, s0, h)
+        if not all(map(math.isfinite, s1)):
+            raise _TooStiff
+        return s1, lambda tau: rk4_step(rhs, s0, tau)
 
     @staticmethod
     def _stiff_segment(rhs, s0, h):
@@ -206,7 +216,12 @@ class Simulator:
                 if not side:
                     self.state = s1
                     return
-                tau = brentq(lambda x: at(x)[0] - side * ys, 0.0, h,
+                lo = 0.0
+                if s0[0] == side * ys:
+                    # rebounded off this seat and back within the substep:
+                    # the impact follows the apex (where v changes sign)
+                    lo = brentq(lambda x: at(x)[1], 0.0, h, xtol=1e-16, rtol=_RTOL)
+                tau = brentq(lambda x: at(x)[0] - side * ys, lo, h,
                              xtol=1e-16, rtol=_RTOL)
                 s = at(tau)
                 contacts.append(Contact(t + tau, s[1], side))

@@ -12,9 +12,15 @@ coil 1 at +4 mm).  Coil 2 (opener, lower) is the mirror image, ``f(-y)``.
 The integrated coil states are the currents, as in the paper's Eq. (6):
 in saturation the flux linkage approaches lambda_s to within float64's
 resolution while the current still moves, so flux would not be a usable
-state.  Near saturation Eq. (6) is very stiff (``dlambda/di`` vanishes; the
-model has no air-core floor); the simulator then switches to an implicit
-integrator.
+state.  Eq. (1) has an incremental inductance ``dlambda/di`` that vanishes in deep
+saturation (e.g. 42 V held on a seated coil drives 80 A, where it is
+1e-42 H): no integrator can follow that.  A real coil keeps its air-core
+inductance, so a position-independent ``l_0`` (default 10 uH: 2 % of the
+unsaturated inductance at the widest gap, 1e-4 of it at the seat) is added
+to the flux linkage.  Being independent of position it leaves the force of
+Eq. (3) unchanged (the coenergy gains ``l_0 i^2 / 2``); ``l_0 = 0`` is Eq. (1)
+exactly.  Where the coil is still too stiff for explicit steps the
+simulator switches to an implicit integrator.
 
 Optional eddy-current branch, Eqs. (26)-(28): a parallel ``R_e``, ``L_e``
 path with ``i = i_c + i_e``.  The paper fits ``R_e(x, i_c)``, ``L_e(x, i_c)``
@@ -49,9 +55,12 @@ class Chung2007(ActuatorModel):
     b = 12.75              # Ns/m
     r_c = 0.52             # Ohm
 
-    def __init__(self, eddy_currents=False, r_e=10.0, l_e=1.0e-3):
+    def __init__(self, eddy_currents=False, r_e=10.0, l_e=1.0e-3, l_0=1.0e-5):
         if r_e <= 0.0 or l_e <= 0.0:
             raise ModelParameterError('eddy branch needs r_e > 0 Ohm and l_e > 0 H')
+        if l_0 < 0.0:
+            raise ModelParameterError(f'air-core inductance l_0 must be >= 0 H, got {l_0}')
+        self.l_0 = float(l_0)
         self.eddy = bool(eddy_currents)
         self.r_e = float(r_e)
         self.l_e = float(l_e)
@@ -66,17 +75,19 @@ class Chung2007(ActuatorModel):
         """One coil: flux (Vs), attractive force (N) and di/dt (A/s).
 
         ``e_volts`` is dlambda/dt (Eq. (5) or (26)); Eq. (6) solves
-        dlambda/dt = lambda_s exp(-a) (f di/dt + i df/dgap dgap/dt) for di/dt.
+        dlambda/dt = lambda_s exp(-a) (f di/dt + i df/dgap dgap/dt) + l_0 di/dt
+        for di/dt.
         """
         d = gap + self.c2 - self.y_seat
         f = 2.0 * self.c1 / d + self.c3
         df_dgap = -2.0 * self.c1 / (d * d)
         a = abs(i) * f
         unsat = math.exp(-min(a, _MAX_EXPONENT))
-        lam = self.lambda_s * (1.0 - unsat)
+        sat = self.lambda_s * unsat
+        lam = self.lambda_s - sat
         force = self.lambda_s * (-df_dgap) / (f * f) * (1.0 - (1.0 + a) * unsat)
-        di = (e_volts / (self.lambda_s * unsat) - i * df_dgap * gap_rate) / f
-        return (lam if i >= 0.0 else -lam), force, di
+        di = (e_volts - sat * i * df_dgap * gap_rate) / (sat * f + self.l_0)
+        return (lam if i >= 0.0 else -lam) + self.l_0 * i, force, di
 
     def derivatives(self, s, u_l, u_u, f_ext):
         """d/dt (y, v, i_l, i_u[, i_e_l, i_e_u]), Eqs. (4)-(6), (26)-(28)."""
@@ -116,9 +127,9 @@ class Chung2007(ActuatorModel):
         return self._coil(i, gap, 0.0, 0.0)[1]
 
     def flux_from_current(self, i, gap):
-        """Eq. (1), signed like the current."""
+        """Eq. (1), signed like the current, plus the air-core ``l_0 i``."""
         lam = self.lambda_s * (1.0 - math.exp(-abs(i) * self.f(gap)))
-        return lam if i >= 0.0 else -lam
+        return (lam if i >= 0.0 else -lam) + self.l_0 * i
 
     def coil_resistance(self):
         """R_c = 0.52 Ohm."""
@@ -132,15 +143,15 @@ class Chung2007(ActuatorModel):
 
     def stiffness_rate(self, s):
         """Largest local rate of Eq. (6) for either coil: R_c over the incremental
-        inductance dlambda/di = lambda_s f exp(-i f) (which vanishes in
-        saturation) plus the back-EMF rate |v| |df/dgap| / f (which grows as
-        1/gap near a seat, seed 002 Sec. IV-C)."""
+        inductance dlambda/di = lambda_s f exp(-i f) + l_0, plus the back-EMF
+        rate |v| |df/dgap| / f (which grows as 1/gap near a seat, seed 002
+        Sec. IV-C)."""
         rate = 1.0 / self.fastest_time_constant
         v = abs(s[1])
         for i, gap in ((s[2], s[0] + self.y_seat), (s[3], self.y_seat - s[0])):
             d = gap + self.c2 - self.y_seat
             f = 2.0 * self.c1 / d + self.c3
             unsat = math.exp(-min(abs(i) * f, _MAX_EXPONENT))
-            rate = max(rate, self.r_c / (self.lambda_s * f * unsat)
+            rate = max(rate, self.r_c / (self.lambda_s * f * unsat + self.l_0)
                        + v * 2.0 * self.c1 / (d * d * f))
         return rate
