@@ -1,0 +1,120 @@
+"""What every inner-loop controller shares (pure Python, no ROS).
+
+A controller core runs one valve event at a time, in the *opening*
+direction: the armature leaves the upper seat (+y_seat) and is caught by
+the lower coil on the lower seat (-y_seat).  A closing event is the mirror
+image; :class:`Mirrored` maps it onto the opening one (y -> -y, coils
+swapped), so a core never needs to know the direction.
+
+Per sample the core gets one :class:`Sample` (what /emv/measurement carries,
+with ``k`` counted from the release) and returns the two coil voltages.
+Between events it takes a :class:`Feedforward` (the ILC's preset voltage
+samples and reference samples); it never changes it inside an event.
+"""
+
+import math
+from collections import namedtuple
+
+from scipy.optimize import brentq
+
+__all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
+           'hold_voltage', 'landed']
+
+#: one sensor sample: k = samples since release, t = plant time (s);
+#: phi_l / phi_u may be NaN where the bench has no flux sensor
+Sample = namedtuple('Sample', 'k t y i_l i_u phi_l phi_u')
+
+#: ILC feedforward of one event: ``u_pre[k]`` for the catching coil from the
+#: release (k = 0) until the feedback switch (the last value holds beyond the
+#: list); ``y_r[j]`` reference position samples from the switch (j = 0) on
+#: (the last value holds beyond the list; empty = the controller's own)
+Feedforward = namedtuple('Feedforward', 'u_pre y_r')
+
+#: phases of a valve event, in order
+PHASES = ('release', 'preset', 'feedback', 'landed')
+
+# seed 000 Sec. IV: contact when Y - (Y_l + h) < 1e-5 m
+LANDED_GAP = 1.0e-5
+
+
+def landed(y, y_seat):
+    """True when position ``y`` is within 10 um of the lower seat (seed 000 Sec. IV)."""
+    return y + y_seat < LANDED_GAP
+
+
+def hold_voltage(model, margin=1.5):
+    """Catching-coil voltage (V) whose steady state holds the armature on the
+    lower seat with ``margin`` times the force the spring needs.
+
+    Found from the model itself: the coil current at which the net force on the
+    seated armature vanishes, scaled by ``margin`` on the force (so by about
+    sqrt(margin) on an unsaturated current), times the coil resistance.
+    """
+    y = -model.y_seat
+
+    def accel(i):
+        s = [y, 0.0] + [0.0] * (len(model.state_names) - 2)
+        s[2] = model.coil_state(i, 0.0)
+        return model.derivatives(s, 0.0, 0.0, 0.0)[1]
+
+    def net(i):   # spring force to beat is -m a at zero current (points up)
+        return accel(i) - (1.0 - margin) * accel(0.0)
+    i_hold = brentq(net, 0.0, 1.0e3)
+    return model.coil_resistance() * i_hold
+
+
+class EventController:
+    """Interface of an inner-loop controller core (opening direction).
+
+    Subclasses design themselves in ``__init__`` from the model's parameters
+    (never from constants copied for one model) and implement :meth:`start`
+    and :meth:`update`.
+    """
+
+    #: name used by the controller node's ``controller`` parameter
+    name = ''
+    #: paper and section the design comes from
+    reference = ''
+
+    def __init__(self, model, sample_time, supply_voltage):
+        self.model = model
+        self.sample_time = float(sample_time)
+        self.supply = float(supply_voltage)
+        self.phase = 'release'
+        #: k of the feedback switch in the current event (None before it)
+        self.switch_index = None
+        #: position / velocity estimates at the switch (seed 000's Y_fb, V_fb)
+        self.y_fb = self.v_fb = math.nan
+        #: last per-sample signals for the event record: name -> float
+        self.signals = {}
+
+    def start(self, feedforward=None):
+        """Reset for a new event that releases at k = 0."""
+        raise NotImplementedError
+
+    def update(self, sample):
+        """Return ``(u_l, u_u)`` (V, finite, within the supply) for ``sample``."""
+        raise NotImplementedError
+
+    def clip(self, u):
+        """``u`` limited to plus/minus the supply (NaN never leaves a core)."""
+        if not math.isfinite(u):
+            raise FloatingPointError(f'{self.name}: non-finite voltage {u}')
+        return max(-self.supply, min(self.supply, u))
+
+
+class Mirrored:
+    """Run an opening-direction core for a closing event (y -> -y, coils swapped)."""
+
+    def __init__(self, core):
+        self.core = core
+
+    def start(self, feedforward=None):
+        self.core.start(feedforward)
+
+    def update(self, s):
+        u_l, u_u = self.core.update(Sample(s.k, s.t, -s.y, s.i_u, s.i_l, s.phi_u, s.phi_l))
+        return u_u, u_l
+
+    def __getattr__(self, name):
+        return getattr(self.core, name)

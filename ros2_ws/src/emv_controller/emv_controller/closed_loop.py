@@ -1,0 +1,65 @@
+"""One valve event of a controller core against the simulated plant, no ROS.
+
+The same loop plant_node and the controller node close over the wire, in
+one function: for tests, design studies and the no-ROS benchmark ceiling.
+"""
+
+import math
+from collections import namedtuple
+
+from emv_plant.actuator import Actuator
+from emv_plant.sensors import Sensors
+from emv_plant.simulator import Simulator
+
+from emv_controller.base import Mirrored, Sample
+
+__all__ = ['EventResult', 'simulate_event']
+
+#: contact: first impact on the catching seat (emv_plant.simulator.Contact or None);
+#: travel_time: from leaving the seat to that impact (s); trace: per-sample dicts
+EventResult = namedtuple('EventResult', 'contact travel_time trace simulator')
+
+
+def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, direction='open',
+                   samples=100, gas_force_peak=0.0, noise=False, seed=0, flux='measured',
+                   supply_voltage=None, settle=0):
+    """Run ``core`` for one event from rest on the releasing seat.
+
+    The plant starts released at t = 0 (no holding flux), as in the seed
+    papers.  Runs ``samples`` samples, or until ``settle`` samples after the
+    first impact on the catching seat when ``settle`` > 0.
+
+    Returns an :class:`EventResult`; ``trace`` holds, per sample, the true
+    ``y``, ``v``, the applied ``u_l``, ``u_u`` and the core's ``phase`` and
+    ``signals``.
+    """
+    if direction not in ('open', 'close'):
+        raise ValueError(f"direction must be 'open' or 'close', got {direction!r}")
+    sim = Simulator(model, sample_time, 'closed' if direction == 'open' else 'open',
+                    gas_force_peak=gas_force_peak)
+    sensors = Sensors(model, noise, seed, flux=flux)
+    actuator = Actuator(supply_voltage or model.default_supply)
+    runner = core if direction == 'open' else Mirrored(core)
+    runner.start(feedforward)
+    catch = -1 if direction == 'open' else 1
+    contact, t_leave, trace, after = None, None, [], 0
+    for k in range(samples):
+        y, i_l, i_u, phi_l, phi_u = sensors.read(sim.state)
+        u_l, u_u = runner.update(Sample(k, sim.t, y, i_l, i_u, phi_l, phi_u))
+        if not (math.isfinite(u_l) and math.isfinite(u_u)):
+            raise FloatingPointError(f'controller returned ({u_l}, {u_u}) at k = {k}')
+        u_l, u_u = actuator.apply(u_l), actuator.apply(u_u)
+        trace.append({'k': k, 't': sim.t, 'y': sim.state[0], 'v': sim.state[1],
+                      'u_l': u_l, 'u_u': u_u, 'phase': core.phase, **core.signals})
+        was_seated = sim.seat
+        for c in sim.step(u_l, u_u):
+            if contact is None and c.seat == catch:
+                contact = c
+        if t_leave is None and was_seated and not sim.seat:
+            t_leave = sim.t - sample_time   # left inside this sample
+        if contact is not None:
+            after += 1
+            if settle and after >= settle:
+                break
+    travel = None if contact is None or t_leave is None else contact.t - t_leave
+    return EventResult(contact, travel, trace, sim)

@@ -1,0 +1,195 @@
+"""Seed 000: LQR state feedback with a full-order observer (Sec. IV-V).
+
+Design (at start-up, from the model): linearisation at the contact point
+``Y0 = Y_l + h`` (Sec. III), LQR with ``Q = I``, ``r = 1`` (python-control
+``lqr``), observer poles four times the closed-loop poles (``place``), the
+observer discretised by Tustin's method (``sample_system``).  Only the
+position is measured (c0 = [1 0 0]).
+
+Event (Sec. IV, Fig. 6): the upper coil is disconnected at release
+(``u_u = 0``); the lower coil gets the preset voltage ``U_pre[k]`` until the
+filtered position reaches ``Y_fb = -3.70 mm``; then the observer-based
+feedback tracks the reference ``y_r`` (the ILC's, else the desired
+trajectory of Eq. (9) from the estimated ``Y_fb``, ``V_fb``).  The observer is
+connected at all times, driven by the voltage actually applied.
+"""
+
+import math
+
+import control
+import numpy as np
+
+from emv_controller.base import EventController, hold_voltage
+from emv_controller.linearise import linearise_at_contact
+
+__all__ = ['LQRObserverController', 'desired_trajectory']
+
+# samples the estimate must stay within 10 um of the seat to count as landed
+_LANDED_SAMPLES = 3
+_LANDED_GAP = 1.0e-5
+
+
+def desired_trajectory(y_fb, v_fb, y_seat, t):
+    """Eq. (9): ``Y_d(t)`` at ``t`` seconds after the switch (lower seat at ``-y_seat``)."""
+    gap = y_fb + y_seat
+    if gap <= 0.0 or v_fb >= 0.0:
+        return -y_seat
+    return -y_seat + gap * math.exp(v_fb / gap * t)
+
+
+def _rows(m):
+    return tuple(tuple(float(x) for x in row) for row in np.atleast_2d(m))
+
+
+class LQRObserverController(EventController):
+    """Seed 000 inner loop: preset voltage, then LQR + Tustin observer.
+
+    Parameters
+    ----------
+    model, sample_time, supply_voltage
+        See :class:`emv_controller.base.EventController`.
+    y_fb : float
+        Switch position (m, wire coordinate of the opening event), seed 000:
+        -3.70 mm for its 4.0 mm seat; for other seats the same 0.3 mm gap.
+    q, r : float
+        LQR weights ``Q = q I``, ``r`` (seed 000: 1, 1).
+    observer_factor : float
+        Observer poles = this times the closed-loop poles (seed 000: 4).
+    u_pre : float, optional
+        Preset voltage when no feedforward is given; default the equilibrium
+        voltage at the contact point, which presets the flux towards Phi^0.
+    """
+
+    name = 'lqr'
+    reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
+
+    def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
+                 observer_factor=4.0, u_pre=None):
+        super().__init__(model, sample_time, supply_voltage)
+        lin = linearise_at_contact(model)
+        self.lin = lin
+        self.y_switch = -model.y_seat + 0.3e-3 if y_fb is None else float(y_fb)
+        k, _, cl_poles = control.lqr(lin.A, lin.B, q * np.eye(3), r)
+        self.K = np.asarray(k)
+        self.closed_loop_poles = np.asarray(cl_poles)
+        self.observer_poles = observer_factor * self.closed_loop_poles
+        self.L = control.place(lin.A.T, lin.C.T, self.observer_poles).T
+        # unity DC gain from the reference position to y (reference input scaling)
+        acl = lin.A - lin.B @ self.K
+        self.N = float(-1.0 / (lin.C @ np.linalg.solve(acl, lin.B))[0, 0])
+        observer = control.ss(lin.A - self.L @ lin.C, np.hstack([lin.B, self.L]),
+                              np.eye(3), np.zeros((3, 2)))
+        self.observer = control.sample_system(observer, sample_time, method='tustin')
+        self._ad = _rows(self.observer.A)
+        self._bd = _rows(self.observer.B)
+        self._cd = _rows(self.observer.C)
+        self._dd = _rows(self.observer.D)
+        kvec = tuple(float(x) for x in self.K.ravel())
+        self._k = kvec
+        # algebraic loop of the Tustin feedthrough: u = c - K (Cd z + Dd_u u + Dd_y y)
+        self._kdu = sum(kvec[i] * self._dd[i][0] for i in range(3))
+        self._kdy = sum(kvec[i] * self._dd[i][1] for i in range(3))
+        self._kc = tuple(sum(kvec[i] * self._cd[i][j] for i in range(3)) for j in range(3))
+        self.u_eq = lin.u0
+        self.u_pre_default = lin.u0 if u_pre is None else float(u_pre)
+        self.u_hold = hold_voltage(model)
+        self.start()
+
+    def start(self, feedforward=None):
+        """Reset observer and phase for an event released at k = 0."""
+        self.feedforward = feedforward
+        self.phase = 'release'
+        self.switch_index = None
+        self.y_fb = self.v_fb = math.nan
+        # the armature rests on the upper seat, the lower coil is unenergised
+        x0 = (self.model.y_seat - self.lin.y0, 0.0, -self.lin.c0)
+        self._z = self._state_from_estimate(x0)
+        self._near = 0
+        self.signals = {}
+
+    def _state_from_estimate(self, x):
+        # with zero inputs x_hat = Cd z, so z = Cd^-1 x_hat
+        return tuple(float(v) for v in np.linalg.solve(np.array(self._cd), np.array(x)))
+
+    def _preset(self, k):
+        ff = self.feedforward
+        if ff is not None and len(ff.u_pre):
+            return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
+        return self.u_pre_default
+
+    def _reference(self, j):
+        ff = self.feedforward
+        if ff is not None and len(ff.y_r):
+            return float(ff.y_r[min(j, len(ff.y_r) - 1)])
+        return self.y_desired(j)
+
+    def y_desired(self, j):
+        """Eq. (9) ``j`` samples after the switch (the lower seat before it)."""
+        return desired_trajectory(self.y_fb, self.v_fb, self.model.y_seat,
+                                  j * self.sample_time)
+
+    def update(self, s):
+        """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
+        z, dd = self._z, self._dd
+        y_dev = s.y - self.lin.y0
+        cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
+        if self.phase in ('release', 'preset'):
+            self.phase = 'preset'
+            x_hat = [cz[i] + dd[i][1] * y_dev for i in range(3)]
+            if x_hat[0] + self.lin.y0 <= self.y_switch:
+                self.phase = 'feedback'
+                self.switch_index = s.k
+                self.y_fb = x_hat[0] + self.lin.y0
+                self.v_fb = x_hat[1]
+        y_r = y_d = math.nan
+        if self.phase == 'feedback':
+            j = s.k - self.switch_index
+            y_d = self.y_desired(j)
+            y_r = self._reference(j)
+            c = self.N * (y_r - self.lin.y0) - sum(self._kc[j2] * z[j2] for j2 in range(3)) \
+                - self._kdy * y_dev
+            u_dev = c / (1.0 + self._kdu)
+            u_l = self.clip(self.u_eq + u_dev)
+        elif self.phase == 'landed':
+            u_l = self.u_hold
+        else:
+            u_l = self.clip(self._preset(s.k))
+        u_dev = u_l - self.u_eq
+        x_hat = [cz[i] + dd[i][0] * u_dev + dd[i][1] * y_dev for i in range(3)]
+        w = (u_dev, y_dev)
+        self._z = tuple(sum(self._ad[i][j] * z[j] for j in range(3))
+                        + self._bd[i][0] * w[0] + self._bd[i][1] * w[1] for i in range(3))
+        y_hat = x_hat[0] + self.lin.y0
+        if self.phase == 'feedback':
+            self._near = self._near + 1 if y_hat + self.model.y_seat < _LANDED_GAP else 0
+            if self._near >= _LANDED_SAMPLES:
+                self.phase = 'landed'
+        self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
+                        'y_d': y_d, 'y_r': y_r}
+        return u_l, 0.0
+
+    def closed_loop(self):
+        """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).
+
+        The plant is the contact-point linearisation under a zero-order hold,
+        the controller the Tustin observer with the LQR gain; assembled by hand
+        because the Tustin feedthrough closes an algebraic loop through ``u``
+        that python-control's ``feedback`` would need as a separate system.
+        """
+        lin, ts = self.lin, self.sample_time
+        plant = control.sample_system(control.ss(lin.A, lin.B, lin.C, 0), ts, method='zoh')
+        ap, bp, cp = plant.A, plant.B, plant.C
+        ad, bd, cd, dd = (np.asarray(m) for m in (self.observer.A, self.observer.B,
+                                                  self.observer.C, self.observer.D))
+        k = self.K
+        g = 1.0 / (1.0 + (k @ dd[:, :1]).item())
+        kdy = (k @ dd[:, 1:]).item()
+        # u = g (N r - K Cd z - kdy y)
+        u_x = -g * kdy * cp
+        u_z = -g * (k @ cd)
+        u_r = g * self.N
+        a = np.block([[ap + bp @ u_x, bp @ u_z],
+                      [bd[:, 1:] @ cp + bd[:, :1] @ u_x, ad + bd[:, :1] @ u_z]])
+        b = np.vstack([bp * u_r, bd[:, :1] * u_r])
+        c = np.hstack([cp, np.zeros((1, 3))])
+        return control.ss(a, b, c, 0, ts)
