@@ -20,5 +20,8 @@ setup(
     maintainer_email='dev@emv-bench.local',
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    entry_points={'console_scripts': ['open_loop_node = emv_controller.open_loop_node:main']},
+    entry_points={'console_scripts': [
+        'controller_node = emv_controller.controller_node:main',
+        'open_loop_node = emv_controller.open_loop_node:main',
+    ]},
 )

@@ -11,8 +11,9 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-__all__ = ['CLOCK', 'EMV_QOS', 'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT',
-           'PLANT_TRUTH', 'VOLTAGE_COMMAND']
+__all__ = ['CLOCK', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD', 'FieldError', 'Layout',
+           'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH', 'SegmentedLayout', 'VALVE_COMMAND',
+           'VOLTAGE_COMMAND']
 
 #: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
 EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -78,6 +79,68 @@ class Layout:
         return values
 
 
+class SegmentedLayout:
+    """A variable-length Float64MultiArray made of named segments.
+
+    Segment ``i`` is a table of rows of ``width_i`` values; ``layout.dim[i]``
+    carries its comma-separated field list as ``label``, its row count as
+    ``size`` and its width as ``stride``, and ``data`` holds the segments one
+    after the other.  Segment 0 is a one-row header, so ``dim[0].label`` is a
+    field list as everywhere on the wire.  ``allow_nan`` admits NaN (a signal
+    that does not exist yet, such as the reference before the switch), never inf.
+    """
+
+    def __init__(self, topic, *segments, allow_nan=False):
+        self.topic = topic
+        self.allow_nan = allow_nan
+        self.segments = tuple((name, tuple(fields)) for name, fields in segments)
+        self.labels = tuple(','.join(fields) for _, fields in self.segments)
+        self.header = Layout(topic, self.segments[0][1])
+        for name, fields in self.segments[1:]:
+            setattr(self, name, Layout(topic, fields))
+
+    def pack(self, header, *tables):
+        """Message from the header values and one list of rows per further segment."""
+        msg = Float64MultiArray()
+        data = list(header)
+        if len(data) != self.header.size:
+            raise FieldError('field_count', f'{self.topic} header needs {self.header.size} '
+                             f'values ({self.labels[0]}), got {len(data)}')
+        dims = [MultiArrayDimension(label=self.labels[0], size=1, stride=self.header.size)]
+        for (name, fields), label, rows in zip(self.segments[1:], self.labels[1:], tables):
+            for row in rows:
+                if len(row) != len(fields):
+                    raise FieldError('field_count', f'{self.topic} {name}: row of {len(row)} '
+                                     f'values, expected {len(fields)} ({label})')
+                data.extend(row)
+            dims.append(MultiArrayDimension(label=label, size=len(rows), stride=len(fields)))
+        msg.layout.dim = dims
+        msg.data = data
+        return msg
+
+    def unpack(self, msg):
+        """``(header, table, ...)`` of ``msg``; raises :class:`FieldError`."""
+        dims = msg.layout.dim
+        if [d.label for d in dims] != list(self.labels):
+            raise FieldError('label', f'{self.topic}: labels {[d.label for d in dims]}, '
+                             f'expected {list(self.labels)}')
+        if dims[0].size != 1 or any(d.stride != len(f) for d, (_, f) in zip(dims, self.segments)):
+            raise FieldError('field_count', f'{self.topic}: segment shapes do not match')
+        data = msg.data
+        if len(data) != sum(d.size * d.stride for d in dims):
+            raise FieldError('field_count', f'{self.topic}: {len(data)} values, layout needs '
+                             f'{sum(d.size * d.stride for d in dims)}')
+        ok = (lambda x: not math.isinf(x)) if self.allow_nan else math.isfinite
+        if not all(map(ok, data)):
+            raise FieldError('non_finite', f'{self.topic}: non-finite value')
+        out, i = [], 0
+        for d in dims:
+            out.append([tuple(data[i + r * d.stride:i + (r + 1) * d.stride])
+                        for r in range(d.size)])
+            i += d.size * d.stride
+        return (out[0][0],) + tuple(out[1:])
+
+
 #: what the sensors read at sample n; NaN for a quantity the bench cannot measure
 MEASUREMENT = Layout('/emv/measurement', ('n', 't', 'y', 'i_l', 'i_u', 'phi_l', 'phi_u'))
 #: true state, simulator only; seat = +1 upper, -1 lower, 0 in flight
@@ -86,3 +149,20 @@ PLANT_TRUTH = Layout('/emv/plant_truth', ('n', 't', 'y', 'v', 'phi_l', 'phi_u', 
 PLANT_CONTACT = Layout('/emv/plant_contact', ('t', 'v', 'seat'))
 #: coil voltages to hold from sample n to n + 1
 VOLTAGE_COMMAND = Layout('/emv/voltage_command', ('n', 'u_l', 'u_u'))
+
+# -- the graph's own topics (not in CONTRACT.md; documented in the README) ----
+
+#: supervisor -> controller: start a valve event; event = -1 open (to the lower
+#: seat), +1 close (to the upper seat)
+VALVE_COMMAND = Layout('/emv/valve_command', ('cycle', 'event'))
+#: supervisor -> controller: feedforward for the next event of that direction
+#: (wire coordinates): preset voltage samples from the release, reference
+#: position samples from the feedback switch
+FEEDFORWARD = SegmentedLayout('/emv/feedforward', ('header', ('cycle', 'event')),
+                              ('u_pre', ('u_pre',)), ('y_r', ('y_r',)))
+#: controller -> supervisor: one finished valve event, per sample (wire coordinates)
+EVENT_RECORD = SegmentedLayout(
+    '/emv/event_record',
+    ('header', ('cycle', 'event', 'n_release', 'switch_index', 'y_fb', 'v_fb', 'landed')),
+    ('samples', ('k', 'n', 't', 'y', 'i_l', 'i_u', 'phi_l', 'phi_u', 'u_l', 'u_u', 'phase',
+                 'y_hat', 'v_hat', 'y_d', 'y_r')), allow_nan=True)

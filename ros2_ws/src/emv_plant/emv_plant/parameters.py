@@ -1,7 +1,7 @@
-"""plant_node parameters: defaults, allowed ranges and checks (pure Python).
-
-The node declares exactly these; :func:`check` fails with a message naming
-the parameter and its allowed range, before anything is started.
+"""Node parameters: specs with defaults and allowed ranges, and their checks
+(pure Python).  Every node declares its specs; :func:`check_specs` fails with
+a message naming the parameter and its allowed range, before anything is
+started.  ``PARAMETERS`` are plant_node's.
 """
 
 import math
@@ -10,7 +10,8 @@ from collections import namedtuple
 from emv_plant.models import MODELS
 from emv_plant.sensors import FLUX_SOURCES
 
-__all__ = ['PARAMETERS', 'ParameterError', 'check']
+__all__ = ['PARAMETERS', 'ParameterError', 'Spec', 'check', 'check_one', 'check_specs',
+           'finite', 'one_of']
 
 Spec = namedtuple('Spec', 'name default allowed test description')
 
@@ -19,78 +20,96 @@ class ParameterError(ValueError):
     """A parameter value is outside its allowed range."""
 
 
-def _finite(lo=-math.inf, hi=math.inf, lo_open=False):
+def finite(lo=-math.inf, hi=math.inf, lo_open=False):
+    """Test for a finite float in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``)."""
     def test(x):
         return (isinstance(x, float) and math.isfinite(x)
                 and (x > lo if lo_open else x >= lo) and x <= hi)
     return test
 
 
-def _one_of(*options):
-    return lambda x: x in options
+def one_of(*options):
+    """Test for membership in ``options`` (bools are not ints here)."""
+    return lambda x: any(x == o and type(x) is type(o) for o in options)
 
 
 #: supply_voltage <= 0 means "the model's rig supply" (seed 000: 200 V, seeds
 #: 002/003: 180 V, seed 001: 42 V)
 PARAMETERS = (
-    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), _one_of(*MODELS),
+    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'actuator model (paper)'),
-    Spec('sample_time', 1.0e-4, '(0, 0.01] s', _finite(0.0, 0.01, lo_open=True),
+    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
          'sample period of the zero-order hold'),
-    Spec('mode', 'lockstep', 'lockstep | realtime', _one_of('lockstep', 'realtime'),
+    Spec('mode', 'lockstep', 'lockstep | realtime', one_of('lockstep', 'realtime'),
          'lockstep: wait for command n before integrating; realtime: wall clock'),
-    Spec('sensor_noise', False, 'true | false', _one_of(True, False),
+    Spec('sensor_noise', False, 'true | false', one_of(True, False),
          'position (seed 000 Sec. VIII) and current noise'),
-    Spec('seed', 0, 'integer >= 0', lambda x: isinstance(x, int) and x >= 0,
+    Spec('seed', 0, 'integer >= 0', lambda x: type(x) is int and x >= 0,
          'seed of the sensor-noise generator'),
-    Spec('initial_state', 'closed', 'closed | open', _one_of('closed', 'open'),
+    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
          'seat at t = 0 (closed = upper)'),
-    Spec('initial_hold_voltage', 0.0, '[0, supply_voltage] V', _finite(0.0),
+    Spec('initial_hold_voltage', 0.0, '[0, supply_voltage] V', finite(0.0),
          'held coil starts at this voltage\'s steady-state flux; 0 = released at t = 0'),
     Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
-         _finite(0.0, 1000.0), 'commands are clipped to plus/minus this'),
-    Spec('gas_force_peak', 0.0, 'finite N, |F| <= 2000', _finite(-2000.0, 2000.0),
+         finite(0.0, 1000.0), 'commands are clipped to plus/minus this'),
+    Spec('gas_force_peak', 0.0, 'finite N, |F| <= 2000', finite(-2000.0, 2000.0),
          'peak gas force at the upper seat during opening (signed; run-time settable)'),
-    Spec('restitution', 0.0, '[0, 1)', _finite(0.0, 0.999), 'coefficient of restitution'),
-    Spec('eddy_currents', False, 'true | false (chung2007 only)', _one_of(True, False),
+    Spec('restitution', 0.0, '[0, 1)', finite(0.0, 0.999), 'coefficient of restitution'),
+    Spec('eddy_currents', False, 'true | false (chung2007 only)', one_of(True, False),
          'eddy-current branch of seed 001 Eqs. (26)-(28)'),
-    Spec('flux_sensor', 'measured', ' | '.join(FLUX_SOURCES), _one_of(*FLUX_SOURCES),
+    Spec('flux_sensor', 'measured', ' | '.join(FLUX_SOURCES), one_of(*FLUX_SOURCES),
          'phi_l, phi_u on the wire: search coil, reconstructed from i and y, or NaN'),
-    Spec('position_noise_open', 0.09e-3, '[0, 1e-3] m', _finite(0.0, 1e-3),
+    Spec('position_noise_open', 0.09e-3, '[0, 1e-3] m', finite(0.0, 1e-3),
          'mean position-noise amplitude at the open end'),
-    Spec('position_noise_closed', 0.06e-3, '[0, 1e-3] m', _finite(0.0, 1e-3),
+    Spec('position_noise_closed', 0.06e-3, '[0, 1e-3] m', finite(0.0, 1e-3),
          'mean position-noise amplitude at the closed end'),
-    Spec('current_noise', 0.01, '[0, 10] A', _finite(0.0, 10.0),
+    Spec('current_noise', 0.01, '[0, 10] A', finite(0.0, 10.0),
          'current-noise standard deviation'),
-    Spec('position_lsb', 0.0, '[0, 1e-3] m', _finite(0.0, 1e-3),
+    Spec('position_lsb', 0.0, '[0, 1e-3] m', finite(0.0, 1e-3),
          'position ADC resolution (0 = off)'),
-    Spec('current_lsb', 0.0, '[0, 1] A', _finite(0.0, 1.0), 'current ADC resolution (0 = off)'),
-    Spec('pwm_bits', 0, '[0, 24]', lambda x: isinstance(x, int) and 0 <= x <= 24,
+    Spec('current_lsb', 0.0, '[0, 1] A', finite(0.0, 1.0), 'current ADC resolution (0 = off)'),
+    Spec('pwm_bits', 0, '[0, 24]', lambda x: type(x) is int and 0 <= x <= 24,
          'PWM duty resolution in bits per polarity (0 = ideal)'),
-    Spec('republish_period', 0.2, '(0, 10] s', _finite(0.0, 10.0, lo_open=True),
+    Spec('republish_period', 0.2, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
          'lockstep: re-publish the current sample when no command came for this long'),
 )
 
-_BY_NAME = {p.name: p for p in PARAMETERS}
+def _coerce(spec, x):
+    if isinstance(spec.default, float) and isinstance(x, int) and not isinstance(x, bool):
+        return float(x)
+    return x
 
 
-def check(values):
-    """Validate a ``{name: value}`` dict; return it with the derived defaults filled.
+def check_specs(specs, values):
+    """Validate ``values`` against ``specs``; return all of them, defaults filled.
 
-    Raises :class:`ParameterError` naming the first bad parameter.
+    Raises :class:`ParameterError` naming the first bad or unknown parameter.
     """
+    unknown = set(values) - {s.name for s in specs}
+    if unknown:
+        raise ParameterError(f'unknown parameter(s): {", ".join(sorted(unknown))}')
     out = {}
-    for spec in PARAMETERS:
-        x = values.get(spec.name, spec.default)
-        if isinstance(spec.default, float) and isinstance(x, int) and not isinstance(x, bool):
-            x = float(x)
+    for spec in specs:
+        x = _coerce(spec, values.get(spec.name, spec.default))
         if not spec.test(x):
             raise ParameterError(f"parameter '{spec.name}' = {x!r} is invalid; "
                                  f'allowed: {spec.allowed}')
         out[spec.name] = x
-    unknown = set(values) - set(_BY_NAME)
-    if unknown:
-        raise ParameterError(f'unknown parameter(s): {", ".join(sorted(unknown))}')
+    return out
+
+
+def check_one(specs, name, value):
+    """Validate a run-time change of parameter ``name``; return the clean value."""
+    spec = next(s for s in specs if s.name == name)
+    value = _coerce(spec, value)
+    if not spec.test(value):
+        raise ParameterError(f"parameter '{name}' = {value!r} is invalid; allowed: {spec.allowed}")
+    return value
+
+
+def check(values):
+    """Validate plant_node parameters; fill the model's supply when 0."""
+    out = check_specs(PARAMETERS, values)
     if out['supply_voltage'] == 0.0:
         out['supply_voltage'] = MODELS[out['model']].default_supply
     if out['initial_hold_voltage'] > out['supply_voltage']:
@@ -101,13 +120,3 @@ def check(values):
         raise ParameterError("parameter 'eddy_currents' = True is invalid for model "
                              f"'{out['model']}'; allowed: chung2007 only")
     return out
-
-
-def check_one(name, value):
-    """Validate a run-time change of one parameter; return the clean value."""
-    spec = _BY_NAME[name]
-    if isinstance(spec.default, float) and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    if not spec.test(value):
-        raise ParameterError(f"parameter '{name}' = {value!r} is invalid; allowed: {spec.allowed}")
-    return value

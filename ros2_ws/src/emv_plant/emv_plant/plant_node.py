@@ -14,13 +14,14 @@ import sys
 import time
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
+from emv_plant.node_params import declare_specs
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
 
@@ -35,11 +36,7 @@ class PlantNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__('plant_node', **node_kwargs)
-        for spec in PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, ParameterDescriptor(
-                description=f'{spec.description}; allowed: {spec.allowed}',
-                read_only=spec.name not in _RUNTIME, dynamic_typing=True))
-        self.params = check({s.name: self.get_parameter(s.name).value for s in PARAMETERS})
+        self.params = check(declare_specs(self, PARAMETERS, _RUNTIME))
         self.plant = Plant(self.params)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -120,8 +117,8 @@ class PlantNode(Node):
     def _on_set_parameters(self, params):
         for p in params:
             try:
-                value = check_one(p.name, p.value)
-            except (ParameterError, KeyError) as err:
+                value = check_one(PARAMETERS, p.name, p.value)
+            except (ParameterError, StopIteration) as err:
                 return SetParametersResult(successful=False, reason=str(err))
             if p.name == 'gas_force_peak':
                 self.plant.sim.gas_force_peak = value

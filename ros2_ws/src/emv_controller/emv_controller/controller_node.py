@@ -1,0 +1,176 @@
+"""controller_node: the fast inner loop on the wire of CONTRACT.md.
+
+Every /emv/measurement sample n is answered with /emv/voltage_command n.
+Between events the occupied seat's coil holds the armature; a valve event
+starts on /emv/valve_command (from the ILC supervisor) or, standalone, every
+``auto_interval`` seconds of plant time for ``auto_cycles`` events.  Each
+finished event is published on /emv/event_record with a one-line summary
+in the log.  Feedforward arrives on /emv/feedforward between events.
+
+Run: ``ros2 run emv_controller controller_node --ros-args -p controller:=lqr``.
+"""
+
+import math
+import sys
+from collections import Counter
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from emv_controller.registry import CONTROLLERS, make_controller
+from emv_controller.valve_event import ValveEventRunner, WrongState
+from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, MEASUREMENT,
+                                VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_plant.models import MODELS, make_model
+from emv_plant.node_params import declare_specs
+from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+
+__all__ = ['ControllerNode', 'PARAMETERS', 'main']
+
+PARAMETERS = (
+    Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
+         'inner-loop controller (paper)'),
+    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
+         'actuator model the controller designs itself for'),
+    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
+         'sample period (must match the plant)'),
+    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
+         finite(0.0, 1000.0), 'voltage limit of the commands'),
+    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
+         'seat the armature starts on'),
+    Spec('auto_cycles', 0, 'integer >= 0', lambda x: type(x) is int and x >= 0,
+         'standalone: run this many alternating events (0 = wait for valve commands)'),
+    Spec('auto_interval', 0.01, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
+         'standalone: plant time from the start or an event\'s end to the next event'),
+    Spec('max_event_samples', 200, 'integer in [10, 100000]',
+         lambda x: type(x) is int and 10 <= x <= 100000,
+         'an event that has not landed after this many samples is a miss'),
+    Spec('post_landing_samples', 20, 'integer in [0, 10000]',
+         lambda x: type(x) is int and 0 <= x <= 10000,
+         'samples recorded after landing before the event ends'),
+)
+_LOG_THROTTLE = 1.0
+
+
+def _event_name(event):
+    return 'open' if event < 0 else 'close'
+
+
+class ControllerNode(Node):
+    """Translate between the wire and :class:`ValveEventRunner`."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__('controller_node', **node_kwargs)
+        p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
+        model = make_model(p['model'])
+        supply = p['supply_voltage'] or model.default_supply
+        self.params = dict(p, supply_voltage=supply)
+        core = make_controller(p['controller'], model, p['sample_time'], supply)
+        self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
+                                       p['max_event_samples'], p['post_landing_samples'])
+        self.rejected = Counter()
+        self.events = 0
+        self._last_n = -1
+        self._last_cmd = None
+        self._auto_left = p['auto_cycles']
+        self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
+        self._cmd_msg = VOLTAGE_COMMAND.message()
+        self._cmd_pub = self.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
+        self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
+        self.create_subscription(Float64MultiArray, MEASUREMENT.topic, self._on_measurement,
+                                 EMV_QOS)
+        self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self._on_valve_command,
+                                 EMV_QOS)
+        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
+                                 EMV_QOS)
+        self.get_logger().info(f"controller {core.name} ({core.reference}) on model "
+                               f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V")
+
+    def _reject(self, cause, text):
+        self.rejected[cause] += 1
+        self.get_logger().warning(f'rejected ({cause}, {self.rejected[cause]} so far): {text}',
+                                  throttle_duration_sec=_LOG_THROTTLE)
+
+    def _on_measurement(self, msg):
+        try:
+            m = MEASUREMENT.unpack(msg, finite=False)
+        except FieldError as err:
+            return self._reject(err.cause, err)
+        n = m[MEASUREMENT.i_n]
+        if not all(map(math.isfinite, m[:5])):
+            return self._reject('non_finite', f'measurement {m}')
+        if n == self._last_n:           # the plant re-published: our command was lost
+            self._cmd_pub.publish(self._last_cmd)
+            return
+        if n < self._last_n:
+            return self._reject('stale', f'measurement {n} after {self._last_n}')
+        self._last_n = n
+        self._auto_start(int(n))
+        try:
+            (u_l, u_u), record = self.runner.step(int(n), *m[1:])
+        except FloatingPointError as err:
+            # never pass NaN to hardware: both coils off, counted and reported
+            self.get_logger().error(f'controller failed at sample {n}: {err}; coils off')
+            self.rejected['controller_error'] += 1
+            (u_l, u_u), record = (0.0, 0.0), None
+        self._last_cmd = VOLTAGE_COMMAND.pack((n, u_l, u_u), self._cmd_msg)
+        self._cmd_pub.publish(self._last_cmd)
+        if record is not None:
+            self._publish_record(record)
+
+    def _auto_start(self, n):
+        if self._auto_left and not self.runner.busy and n >= self._auto_at:
+            self._auto_left -= 1
+            self.runner.command(self.events, -self.runner.seat, n)
+
+    def _publish_record(self, rec):
+        self.events += 1
+        self._rec_pub.publish(EVENT_RECORD.pack(rec.header(), rec.rows))
+        self._auto_at = rec.rows[-1][1] + round(self.params['auto_interval']
+                                                / self.params['sample_time'])
+        self.get_logger().info(
+            f"cycle {rec.cycle} {_event_name(rec.event)}: "
+            f"{'landed' if rec.landed else 'MISSED'}, switch k={rec.switch_index}, "
+            f"y_fb={rec.y_fb * 1e3:+.3f} mm, v_fb={rec.v_fb:+.3f} m/s, {len(rec.rows)} samples")
+
+    def _on_valve_command(self, msg):
+        try:
+            cycle, event = VALVE_COMMAND.unpack(msg)
+            self.runner.command(int(cycle), int(event), max(self._last_n + 1, 0))
+        except (FieldError, WrongState) as err:
+            self._reject(getattr(err, 'cause', 'wrong_state'), err)
+
+    def _on_feedforward(self, msg):
+        try:
+            (cycle, event), u_pre, y_r = FEEDFORWARD.unpack(msg)
+            supply = self.params['supply_voltage']
+            if any(abs(u) > supply for (u,) in u_pre):
+                raise FieldError('over_supply', f'feedforward preset beyond +/-{supply} V')
+            self.runner.set_feedforward(int(event), [u for (u,) in u_pre], [y for (y,) in y_r])
+        except (FieldError, WrongState) as err:
+            self._reject(getattr(err, 'cause', 'wrong_state'), err)
+
+
+def main(args=None):
+    """Entry point of the ``controller_node`` executable."""
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (ParameterError, ValueError) as err:
+        print(f'controller_node: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,18 @@
+"""Controller cores by the name the controller node's ``controller`` parameter uses."""
+
+from emv_controller.lqr_observer import LQRObserverController
+
+__all__ = ['CONTROLLERS', 'make_controller']
+
+#: name -> EventController subclass
+CONTROLLERS = {cls.name: cls for cls in (LQRObserverController,)}
+
+
+def make_controller(name, model, sample_time, supply_voltage, **options):
+    """Design the controller ``name`` for ``model`` at start-up."""
+    try:
+        cls = CONTROLLERS[name]
+    except KeyError:
+        raise ValueError(f"unknown controller '{name}'; allowed: "
+                         f"{', '.join(sorted(CONTROLLERS))}") from None
+    return cls(model, sample_time, supply_voltage, **options)

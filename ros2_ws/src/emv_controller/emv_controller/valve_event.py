@@ -1,0 +1,121 @@
+"""The valve-event state machine of the controller node (pure Python).
+
+hold -> (valve command) -> event: release, preset / open loop, feedback,
+landed -> hold on the new seat.  While holding, the coil of the occupied
+seat gets the model's hold voltage and the other none.  An event runs its
+core (mirrored for closing) on wire samples and records every sample; it
+ends ``post_samples`` after the core reports ``landed``, or as a miss after
+``max_samples``.  Feedforward is kept per direction and taken at the start
+of the next event of that direction, never inside one.
+"""
+
+import math
+
+from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage
+
+__all__ = ['EventRecord', 'ValveEventRunner', 'WrongState']
+
+OPEN, CLOSE = -1, 1
+# core signals that are positions or velocities: mirrored back for closing events
+_SIGNALS = ('y_hat', 'v_hat', 'y_d', 'y_r')
+
+
+class WrongState(ValueError):
+    """A valve command or feedforward that does not fit the current state."""
+
+
+class EventRecord:
+    """One finished event: header values and per-sample rows (wire coordinates)."""
+
+    def __init__(self, cycle, event, n_release):
+        self.cycle, self.event, self.n_release = cycle, event, n_release
+        self.switch_index = -1
+        self.y_fb = self.v_fb = math.nan
+        self.landed = False
+        self.rows = []
+
+    def header(self):
+        return (float(self.cycle), float(self.event), float(self.n_release),
+                float(self.switch_index), self.y_fb, self.v_fb, float(self.landed))
+
+
+class ValveEventRunner:
+    """Hold / event logic around one controller core.
+
+    Parameters
+    ----------
+    core : EventController
+        Opening-direction core; closing events run it through :class:`Mirrored`.
+    initial_seat : int
+        +1 (upper, closed) or -1 (lower, open).
+    max_samples, post_samples : int
+        Event length limit (a miss beyond it) and samples recorded after landing.
+    """
+
+    def __init__(self, core, initial_seat=1, max_samples=200, post_samples=20):
+        self.core = core
+        self.seat = initial_seat
+        self.max_samples = int(max_samples)
+        self.post_samples = int(post_samples)
+        self.u_hold = hold_voltage(core.model)
+        self.feedforward = {OPEN: None, CLOSE: None}
+        self.record = None
+        self._runner = None
+        self._landed_at = None
+
+    @property
+    def busy(self):
+        """True inside an event."""
+        return self.record is not None
+
+    def set_feedforward(self, event, u_pre, y_r):
+        """Store feedforward (wire coordinates) for the next ``event`` (+1 / -1)."""
+        if event not in (OPEN, CLOSE):
+            raise WrongState(f'feedforward for event {event}: must be -1 (open) or +1 (close)')
+        y_r = [event * -y for y in y_r]   # the core sees the opening direction
+        self.feedforward[event] = Feedforward(tuple(u_pre), tuple(y_r))
+
+    def command(self, cycle, event, n):
+        """Start ``event`` (-1 open, +1 close) at sample ``n``."""
+        if self.busy:
+            raise WrongState(f'valve command {event} during an event')
+        if event not in (OPEN, CLOSE):
+            raise WrongState(f'valve command {event}: must be -1 (open) or +1 (close)')
+        if event == self.seat:
+            raise WrongState(f"valve command {'close' if event > 0 else 'open'}: "
+                             'the valve is already there')
+        self._runner = self.core if event == OPEN else Mirrored(self.core)
+        self._runner.start(self.feedforward[event])
+        self.record = EventRecord(cycle, event, n)
+        self._landed_at = None
+
+    def step(self, n, t, y, i_l, i_u, phi_l, phi_u):
+        """Voltages ``(u_l, u_u)`` for wire sample ``n``, and the finished record or None."""
+        if not self.busy:
+            return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold), None
+        rec = self.record
+        k = n - rec.n_release
+        u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
+        core = self.core
+        sig = core.signals
+        mirror = -rec.event   # +1 for opening, -1 for closing
+        row = [k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u, float(PHASES.index(core.phase))]
+        row += [mirror * sig.get(name, math.nan) for name in _SIGNALS]
+        rec.rows.append(row)
+        if core.phase == 'landed' and self._landed_at is None:
+            self._landed_at = k
+        done_landed = self._landed_at is not None and k - self._landed_at >= self.post_samples
+        if done_landed or k + 1 >= self.max_samples:
+            return (u_l, u_u), self._finish(landed=self._landed_at is not None)
+        return (u_l, u_u), None
+
+    def _finish(self, landed):
+        rec, core = self.record, self.core
+        rec.landed = landed
+        if core.switch_index is not None:
+            rec.switch_index = core.switch_index
+            rec.y_fb = -rec.event * core.y_fb
+            rec.v_fb = -rec.event * core.v_fb
+        self.seat = rec.event   # a miss still holds towards the target seat
+        self.record = None
+        return rec

@@ -1,0 +1,69 @@
+"""controller_node with plant_node in one process: alternating valve events."""
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from emv_controller.controller_node import ControllerNode
+from emv_plant.contract import EMV_QOS, EVENT_RECORD, FEEDFORWARD, PLANT_CONTACT, VALVE_COMMAND
+from emv_plant.plant_node import PlantNode
+from test_plant_node import spin_until
+
+
+class Listener(Node):
+    def __init__(self, context):
+        super().__init__('listener', context=context)
+        self.records, self.contacts = [], []
+        self.create_subscription(Float64MultiArray, EVENT_RECORD.topic,
+                                 lambda m: self.records.append(EVENT_RECORD.unpack(m)), EMV_QOS)
+        self.create_subscription(Float64MultiArray, PLANT_CONTACT.topic,
+                                 lambda m: self.contacts.append(PLANT_CONTACT.unpack(m)), EMV_QOS)
+        self.pub_valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
+        self.pub_ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
+
+
+def graph(ctx, **ctrl):
+    nodes = [PlantNode(context=ctx, parameter_overrides=[Parameter('model', value='hoffmann2003')]),
+             ControllerNode(context=ctx, parameter_overrides=[
+                 Parameter(k, value=v) for k, v in ctrl.items()]),
+             Listener(ctx)]
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in nodes:
+        ex.add_node(n)
+    return nodes, ex
+
+
+def test_standalone_alternating_events_land_and_are_recorded(ros_context):
+    (plant, ctrl, lis), ex = graph(ros_context, controller='lqr', auto_cycles=4,
+                                   auto_interval=0.005)
+    spin_until(ex, lambda: len(lis.records) == 4, timeout=60)
+    events = [h[1] for h, rows in lis.records]
+    assert events == [-1.0, 1.0, -1.0, 1.0]                  # open, close, open, close
+    for (header, rows), seat in zip(lis.records, (-1, 1, -1, 1)):
+        cycle, event, n_release, k_fb, y_fb, v_fb, landed = header
+        assert landed == 1.0
+        assert rows[0][0] == 0 and rows[0][1] == n_release
+        assert seat * y_fb > 3.70e-3 - 1e-9 and seat * v_fb > 0.0     # mirrored switch
+    firsts = {}
+    for t, v, seat in lis.contacts:
+        firsts.setdefault(seat, []).append(v)
+    assert len(firsts[-1.0]) >= 2 and len(firsts[1.0]) >= 2
+    assert ctrl.rejected == {}
+
+
+def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
+    (plant, ctrl, lis), ex = graph(ros_context, controller='lqr')
+    spin_until(ex, lambda: ctrl.count_subscribers(FEEDFORWARD.topic) >= 0 and
+               lis.pub_valve.get_subscription_count() >= 1)
+    lis.pub_ff.publish(FEEDFORWARD.pack((0.0, -1.0), [(80.0,)], []))
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, 1.0)))     # wrong: already closed
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0)))
+    spin_until(ex, lambda: len(lis.records) == 1, timeout=60)
+    header, rows = lis.records[0]
+    assert header[6] == 1.0
+    assert rows[0][8] == pytest.approx(80.0)                  # u_l = the preset sample
+    assert ctrl.rejected['wrong_state'] == 1
+    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(500.0,)], []))   # over the supply
+    spin_until(ex, lambda: ctrl.rejected['over_supply'] == 1)
