@@ -67,3 +67,28 @@ def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
     assert ctrl.rejected['wrong_state'] == 1
     lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(500.0,)], []))   # over the supply
     spin_until(ex, lambda: ctrl.rejected['over_supply'] == 1)
+
+
+def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
+    from emv_plant.contract import MEASUREMENT, VOLTAGE_COMMAND
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('measurement_timeout', value=0.2)])
+    lis = Listener(ros_context)
+    cmds = []
+    lis.create_subscription(Float64MultiArray, VOLTAGE_COMMAND.topic,
+                            lambda m: cmds.append(VOLTAGE_COMMAND.unpack(m)), EMV_QOS)
+    meas = lis.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (ctrl, lis):
+        ex.add_node(n)
+    spin_until(ex, lambda: meas.get_subscription_count() >= 1 and
+               lis.pub_valve.get_subscription_count() >= 1)
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0)))
+    spin_until(ex, lambda: ctrl.runner.busy or ctrl.rejected)
+    for n in range(5):     # a released armature in flight, then the plant goes silent
+        meas.publish(MEASUREMENT.pack((float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
+    spin_until(ex, lambda: len(cmds) >= 5)
+    spin_until(ex, lambda: lis.records and len(cmds) >= 6, timeout=5)
+    assert lis.records[0][0][6] == 0.0                        # recorded as a miss
+    assert cmds[-1] == (5.0, 0.0, 0.0)                        # seat unknown: both coils off
+    assert not ctrl.runner.busy

@@ -12,6 +12,7 @@ Run: ``ros2 run emv_controller controller_node --ros-args -p controller:=lqr``.
 
 import math
 import sys
+import time
 from collections import Counter
 
 import rclpy
@@ -50,6 +51,8 @@ PARAMETERS = (
     Spec('post_landing_samples', 20, 'integer in [0, 10000]',
          lambda x: type(x) is int and 0 <= x <= 10000,
          'samples recorded after landing before the event ends'),
+    Spec('measurement_timeout', 0.5, '(0, 60] s (wall clock)', finite(0.0, 60.0, lo_open=True),
+         'no measurement for this long: abort an event, coils safe (only a holding coil on)'),
 )
 _LOG_THROTTLE = 1.0
 
@@ -85,6 +88,9 @@ class ControllerNode(Node):
                                  EMV_QOS)
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
                                  EMV_QOS)
+        self._last_seen = time.monotonic()
+        self._timed_out = False
+        self.create_timer(p['measurement_timeout'] / 2.0, self._on_watchdog)
         self.get_logger().info(f"controller {core.name} ({core.reference}) on model "
                                f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V")
 
@@ -99,6 +105,8 @@ class ControllerNode(Node):
         except FieldError as err:
             return self._reject(err.cause, err)
         n = m[MEASUREMENT.i_n]
+        self._last_seen = time.monotonic()
+        self._timed_out = False
         if not all(map(math.isfinite, m[:5])):
             return self._reject('non_finite', f'measurement {m}')
         if n == self._last_n:           # the plant re-published: our command was lost
@@ -120,10 +128,26 @@ class ControllerNode(Node):
         if record is not None:
             self._publish_record(record)
 
+    def _on_watchdog(self):
+        if self._timed_out or self._last_n < 0:
+            return
+        if time.monotonic() - self._last_seen < self.params['measurement_timeout']:
+            return
+        self._timed_out = True
+        record = self.runner.abort()
+        u_l, u_u = self.runner.safe_voltages()
+        self.get_logger().error(
+            f"no measurement for {self.params['measurement_timeout']} s after sample "
+            f"{self._last_n}: {'event aborted, ' if record else ''}coils safe "
+            f'(u_l = {u_l:.3g} V, u_u = {u_u:.3g} V)')
+        self._cmd_pub.publish(VOLTAGE_COMMAND.pack((self._last_n + 1, u_l, u_u)))
+        if record is not None:
+            self._publish_record(record)
+
     def _auto_start(self, n):
         if self._auto_left and not self.runner.busy and n >= self._auto_at:
             self._auto_left -= 1
-            self.runner.command(self.events, -self.runner.seat, n)
+            self.runner.command(self.events, -self.runner.last_event, n)
 
     def _publish_record(self, rec):
         self.events += 1

@@ -47,7 +47,7 @@ class ValveEventRunner:
     core : EventController
         Opening-direction core; closing events run it through :class:`Mirrored`.
     initial_seat : int
-        +1 (upper, closed) or -1 (lower, open).
+        +1 (upper, closed) or -1 (lower, open); 0 after a miss (seat unknown).
     max_samples, post_samples : int
         Event length limit (a miss beyond it) and samples recorded after landing.
     """
@@ -60,6 +60,8 @@ class ValveEventRunner:
         self.u_hold = hold_voltage(core.model)
         self.feedforward = {OPEN: None, CLOSE: None}
         self.record = None
+        #: the direction of the last event (the next alternating one is its opposite)
+        self.last_event = initial_seat
         self._runner = None
         self._landed_at = None
 
@@ -87,12 +89,23 @@ class ValveEventRunner:
         self._runner = self.core if event == OPEN else Mirrored(self.core)
         self._runner.start(self.feedforward[event])
         self.record = EventRecord(cycle, event, n)
+        self.last_event = event
         self._landed_at = None
+
+    def safe_voltages(self):
+        """Hold voltage on the occupied seat's coil, none on the other."""
+        if not self.seat:
+            return 0.0, 0.0
+        return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold)
+
+    def abort(self):
+        """End a running event as a miss (e.g. measurements stopped); its record or None."""
+        return self._finish(landed=False) if self.busy else None
 
     def step(self, n, t, y, i_l, i_u, phi_l, phi_u):
         """Voltages ``(u_l, u_u)`` for wire sample ``n``, and the finished record or None."""
         if not self.busy:
-            return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold), None
+            return self.safe_voltages(), None
         rec = self.record
         k = n - rec.n_release
         u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
@@ -116,6 +129,8 @@ class ValveEventRunner:
             rec.switch_index = core.switch_index
             rec.y_fb = -rec.event * core.y_fb
             rec.v_fb = -rec.event * core.v_fb
-        self.seat = rec.event   # a miss still holds towards the target seat
+        # a landed event holds its new seat; after a miss the armature's seat is
+        # unknown, so nothing is held until the next event
+        self.seat = rec.event if landed else 0
         self.record = None
         return rec
