@@ -58,8 +58,9 @@ def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
     spin_until(ex, lambda: ctrl.count_subscribers(FEEDFORWARD.topic) >= 0 and
                lis.pub_valve.get_subscription_count() >= 1)
     lis.pub_ff.publish(FEEDFORWARD.pack((0.0, -1.0), [(80.0,)], []))
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, 1.0)))     # wrong: already closed
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0)))
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, 1.0, 0.0)))     # wrong: already closed
+    spin_until(ex, lambda: ctrl.rejected['wrong_state'] == 1)
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
     spin_until(ex, lambda: len(lis.records) == 1, timeout=60)
     header, rows = lis.records[0]
     assert header[6] == 1.0
@@ -83,11 +84,12 @@ def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
         ex.add_node(n)
     spin_until(ex, lambda: meas.get_subscription_count() >= 1 and
                lis.pub_valve.get_subscription_count() >= 1)
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0)))
-    spin_until(ex, lambda: ctrl.runner.busy or ctrl.rejected)
+    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
+    spin_until(ex, lambda: ctrl._pending is not None)
     for n in range(5):     # a released armature in flight, then the plant goes silent
         meas.publish(MEASUREMENT.pack((float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
     spin_until(ex, lambda: len(cmds) >= 5)
+    assert ctrl.runner.busy
     spin_until(ex, lambda: lis.records and len(cmds) >= 6, timeout=5)
     assert lis.records[0][0][6] == 0.0                        # recorded as a miss
     assert cmds[-1] == (5.0, 0.0, 0.0)                        # seat unknown: both coils off

@@ -77,6 +77,7 @@ class ControllerNode(Node):
         self.events = 0
         self._last_n = -1
         self._last_cmd = None
+        self._pending = None      # (cycle, event, n_start) of a commanded event
         self._auto_left = p['auto_cycles']
         self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
         self._cmd_msg = VOLTAGE_COMMAND.message()
@@ -115,7 +116,7 @@ class ControllerNode(Node):
         if n < self._last_n:
             return self._reject('stale', f'measurement {n} after {self._last_n}')
         self._last_n = n
-        self._auto_start(int(n))
+        self._start_pending(int(n))
         try:
             (u_l, u_u), record = self.runner.step(int(n), *m[1:])
         except FloatingPointError as err:
@@ -144,10 +145,22 @@ class ControllerNode(Node):
         if record is not None:
             self._publish_record(record)
 
-    def _auto_start(self, n):
-        if self._auto_left and not self.runner.busy and n >= self._auto_at:
+    def _start_pending(self, n):
+        if self.runner.busy:
+            return
+        if self._pending is None and self._auto_left and n >= self._auto_at:
             self._auto_left -= 1
-            self.runner.command(self.events, -self.runner.last_event, n)
+            self._pending = (self.events, -self.runner.last_event, n)
+        if self._pending is not None and n >= self._pending[2]:
+            cycle, event, n_start = self._pending
+            self._pending = None
+            if n > n_start:
+                self.rejected['late_valve_command'] += 1
+                self.get_logger().warning(f'valve command for sample {n_start} started at {n}')
+            try:
+                self.runner.command(cycle, event, n)
+            except WrongState as err:
+                self._reject('wrong_state', err)
 
     def _publish_record(self, rec):
         self.events += 1
@@ -161,10 +174,15 @@ class ControllerNode(Node):
 
     def _on_valve_command(self, msg):
         try:
-            cycle, event = VALVE_COMMAND.unpack(msg)
-            self.runner.command(int(cycle), int(event), max(self._last_n + 1, 0))
-        except (FieldError, WrongState) as err:
-            self._reject(getattr(err, 'cause', 'wrong_state'), err)
+            cycle, event, n_start = VALVE_COMMAND.unpack(msg)
+        except FieldError as err:
+            return self._reject(err.cause, err)
+        if self.runner.busy or self._pending is not None or event not in (-1.0, 1.0) \
+                or event == self.runner.seat:
+            return self._reject('wrong_state', f'valve command {event} for cycle {cycle} while '
+                                f"{'in an event' if self.runner.busy else 'pending/holding'}"
+                                f' (seat {self.runner.seat})')
+        self._pending = (int(cycle), int(event), int(n_start))
 
     def _on_feedforward(self, msg):
         try:

@@ -152,9 +152,9 @@ VOLTAGE_COMMAND = Layout('/emv/voltage_command', ('n', 'u_l', 'u_u'))
 
 # -- the graph's own topics (not in CONTRACT.md; documented in the README) ----
 
-#: supervisor -> controller: start a valve event; event = -1 open (to the lower
-#: seat), +1 close (to the upper seat)
-VALVE_COMMAND = Layout('/emv/valve_command', ('cycle', 'event'))
+#: supervisor -> controller: start a valve event at sample n_start (at once if
+#: that has passed); event = -1 open (to the lower seat), +1 close (upper seat)
+VALVE_COMMAND = Layout('/emv/valve_command', ('cycle', 'event', 'n_start'))
 #: supervisor -> controller: feedforward for the next event of that direction
 #: (wire coordinates): preset voltage samples from the release, reference
 #: position samples from the feedback switch
