@@ -51,6 +51,9 @@ PARAMETERS = (
     Spec('post_landing_samples', 20, 'integer in [0, 10000]',
          lambda x: type(x) is int and 0 <= x <= 10000,
          'samples recorded after landing before the event ends'),
+    Spec('wait_for_supervisor', False, 'true | false', one_of(True, False),
+         'answer no measurement before the first valve command (so a supervised run '
+         'releases at the sample it commands, e.g. t = 0)'),
     Spec('measurement_timeout', 0.5, '(0, 60] s (wall clock)', finite(0.0, 60.0, lo_open=True),
          'no measurement for this long: abort an event, coils safe (only a holding coil on)'),
 )
@@ -115,6 +118,9 @@ class ControllerNode(Node):
             return
         if n < self._last_n:
             return self._reject('stale', f'measurement {n} after {self._last_n}')
+        if self.params['wait_for_supervisor'] and self._pending is None and \
+                not self.runner.busy and self.events == 0:
+            return                      # the plant re-publishes until we answer
         self._last_n = n
         self._start_pending(int(n))
         try:

@@ -11,7 +11,7 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-__all__ = ['CLOCK', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD', 'FieldError', 'Layout',
+__all__ = ['CLOCK', 'CYCLE_METRICS', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD', 'FieldError', 'Layout',
            'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH', 'SegmentedLayout', 'VALVE_COMMAND',
            'VOLTAGE_COMMAND']
 
@@ -166,3 +166,7 @@ EVENT_RECORD = SegmentedLayout(
     ('header', ('cycle', 'event', 'n_release', 'switch_index', 'y_fb', 'v_fb', 'landed')),
     ('samples', ('k', 'n', 't', 'y', 'i_l', 'i_u', 'phi_l', 'phi_u', 'u_l', 'u_u', 'phase',
                  'y_hat', 'v_hat', 'y_d', 'y_r')), allow_nan=True)
+#: supervisor: figures of each finished cycle (event -1 open / +1 close; NaN = none)
+CYCLE_METRICS = Layout('/emv/cycle_metrics', ('cycle', 'event', 'landed', 'contact_velocity',
+                                              'travel_time', 'switch_time', 'rms_error',
+                                              'peak_voltage', 'coil_energy', 'gas_force_peak'))

@@ -1,0 +1,225 @@
+"""ilc_supervisor: commands valve events, learns between them (seed 000 Sec. VI).
+
+For each cycle: (gas-force step on the plant if due) -> /emv/feedforward ->
+/emv/valve_command with its release sample -> wait for /emv/event_record ->
+metrics from /emv/plant_contact and /emv/plant_truth -> learn ->
+/emv/cycle_metrics and a log line.  Exits when the last cycle is done.
+
+Run: ``ros2 run emv_ilc ilc_supervisor --ros-args -p cycles:=40``.
+"""
+
+import json
+import math
+import sys
+import time
+from collections import deque
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from std_msgs.msg import Float64MultiArray
+
+from emv_controller.registry import CONTROLLERS
+from emv_ilc.metrics import METRIC_FIELDS
+from emv_ilc.supervisor import Supervisor
+from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError,
+                                PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
+from emv_plant.models import MODELS
+from emv_plant.node_params import declare_specs
+from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+
+__all__ = ['PARAMETERS', 'SupervisorNode', 'main']
+
+PARAMETERS = (
+    Spec('cycles', 40, 'integer in [1, 100000]', lambda x: type(x) is int and 1 <= x <= 100000,
+         'valve events to run (one cycle = one full armature travel)'),
+    Spec('dwell', 0.005, '[0.001, 10] s of plant time', finite(0.001, 10.0),
+         'from the end of an event record to the next release'),
+    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
+         'seat the valve starts on (the first event leaves it)'),
+    Spec('ilc', True, 'true | false', one_of(True, False), 'learn the feedforward'),
+    Spec('learn', 'both', 'both | open | close', one_of('both', 'open', 'close'),
+         'directions that learn (the other keeps the controller\'s own feedforward)'),
+    Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
+         'the inner loop the learner is designed for (as the controller node)'),
+    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
+         'model the learner is designed on (as the controller node)'),
+    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True), 'sample period'),
+    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
+         finite(0.0, 1000.0), 'no feedforward beyond this is released'),
+    Spec('gas_force_step', 0.0, '[0, 100] N', finite(0.0, 100.0),
+         'gas-force peak increment every gas_force_every cycles (seed 000: 2 N)'),
+    Spec('gas_force_every', 10, 'integer >= 1', lambda x: type(x) is int and x >= 1,
+         'cycles between gas-force steps'),
+    Spec('gas_force_sign', 1.0, '+1 (opposes opening) | -1', one_of(1.0, -1.0),
+         'sign of the gas force'),
+    Spec('plant_node', 'plant_node', 'node name', lambda x: isinstance(x, str) and bool(x),
+         'node whose gas_force_peak parameter the scenario sets (simulator only)'),
+    Spec('record_timeout', 10.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
+         'a cycle whose record has not come after this long is skipped'),
+)
+_TICK = 0.01
+# wall time a record waits for the contact / truth messages of its event
+_SETTLE = 0.02
+
+
+def _wire(x):
+    """A metric as a float: open/close as -1/+1, a missing value as NaN."""
+    if x is None:
+        return math.nan
+    if isinstance(x, str):
+        return -1.0 if x == 'open' else 1.0
+    return float(x)
+
+
+class SupervisorNode(Node):
+    """Translate between the wire and :class:`emv_ilc.supervisor.Supervisor`."""
+
+    def __init__(self, learners=None, **node_kwargs):
+        super().__init__('ilc_supervisor', **node_kwargs)
+        p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
+        self.params = p
+        supply = p['supply_voltage'] or MODELS[p['model']].default_supply
+        if learners is None:
+            from emv_ilc.learners import make_learners
+            learners = make_learners(p, supply) if p['ilc'] else {}
+        first = -1 if p['initial_state'] == 'closed' else 1
+        self.sup = Supervisor(p['cycles'], first, round(p['dwell'] / p['sample_time']),
+                              p['sample_time'], supply, learners, p['gas_force_step'],
+                              p['gas_force_every'], p['gas_force_sign'])
+        self.contacts = deque(maxlen=1000)
+        self.truth = deque(maxlen=200000)
+        self._gas_applied = 0.0
+        self._gas_future = None
+        self._sent_at = None
+        self._records = deque()
+        self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
+        self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
+        self._metrics = self.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
+        self.create_subscription(Float64MultiArray, EVENT_RECORD.topic, self._on_record, EMV_QOS)
+        self.create_subscription(Float64MultiArray, PLANT_CONTACT.topic, self._on_contact,
+                                 EMV_QOS)
+        self.create_subscription(Float64MultiArray, PLANT_TRUTH.topic, self._on_truth, EMV_QOS)
+        self._plant_params = AsyncParameterClient(self, p['plant_node'])
+        self.create_timer(_TICK, self._on_tick)
+        self.get_logger().info(f"{p['cycles']} cycles, ILC {'on' if learners else 'off'} "
+                               f"({p['controller']} on {p['model']}), gas step "
+                               f"{p['gas_force_step']} N / {p['gas_force_every']} cycles")
+
+    # -- inputs ---------------------------------------------------------------
+
+    def _on_contact(self, msg):
+        try:
+            self.contacts.append(PLANT_CONTACT.unpack(msg))
+        except FieldError as err:
+            self.get_logger().warning(f'bad contact message: {err}', throttle_duration_sec=1.0)
+
+    def _on_truth(self, msg):
+        d = msg.data
+        if len(d) == PLANT_TRUTH.size:
+            self.truth.append((d[PLANT_TRUTH.i_t], d[PLANT_TRUTH.i_seat]))
+
+    def _on_record(self, msg):
+        try:
+            header, rows = EVENT_RECORD.unpack(msg)
+        except FieldError as err:
+            self.get_logger().error(f'skipping an event record ({err.cause}): {err}')
+            return
+        # contacts and truth travel on other topics: give them a tick to arrive
+        self._records.append((time.monotonic(), header, rows))
+
+    def _ingest(self, header, rows):
+        m = self.sup.record(header, rows, list(self.contacts), list(self.truth))
+        if m is None:
+            self.get_logger().error(f'skipping an unexpected record (cycle {header[0]:.0f}, '
+                                    f'event {header[1]:+.0f})')
+            return
+        self._sent_at = None
+        self._publish_metrics(m)
+
+    # -- schedule ---------------------------------------------------------------
+
+    def _on_tick(self):
+        sup = self.sup
+        while self._records and time.monotonic() - self._records[0][0] >= _SETTLE:
+            self._ingest(*self._records.popleft()[1:])
+        if sup.waiting is not None:
+            if self._sent_at and time.monotonic() - self._sent_at > self.params['record_timeout']:
+                self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
+                sup.skip('timeout')
+                self._sent_at = None
+            return
+        if sup.done or self._gas_future is not None:
+            return
+        if self._valve.get_subscription_count() == 0:
+            return                      # the controller is not discovered yet
+        gas = sup.gas_force_peak()
+        if gas != self._gas_applied and self.params['gas_force_step']:
+            self._gas_future = self._plant_params.set_parameters(
+                [Parameter('gas_force_peak', value=gas)])
+            self._gas_future.add_done_callback(lambda f, g=gas: self._gas_done(f, g))
+            return
+        self._command()
+
+    def _gas_done(self, future, gas):
+        self._gas_future = None
+        ok = future.result() is not None and all(r.successful for r in future.result().results)
+        if not ok:
+            self.get_logger().error(f'could not set gas_force_peak = {gas} N on '
+                                    f"{self.params['plant_node']}")
+        self._gas_applied = gas
+        self.get_logger().info(f'gas_force_peak = {gas:+.1f} N from cycle {self.sup.cycle}')
+
+    def _command(self):
+        sup = self.sup
+        event = sup.next_event
+        try:
+            ff = sup.feedforward(event)
+        except ValueError as err:
+            self.get_logger().error(f'{err}: the controller keeps its own feedforward')
+            ff = None
+        if ff is not None:
+            self._ff.publish(FEEDFORWARD.pack((float(sup.cycle), float(event)),
+                                              [(u,) for u in ff[0]], [(y,) for y in ff[1]]))
+        cycle, event, n_start = sup.next_command()
+        self._valve.publish(VALVE_COMMAND.pack((float(cycle), float(event), float(n_start))))
+        self._sent_at = time.monotonic()
+
+    def _publish_metrics(self, m):
+        self._metrics.publish(CYCLE_METRICS.pack([_wire(m[f]) for f in METRIC_FIELDS]))
+        v, tt = m['contact_velocity'], m['travel_time']
+        impact = 'no impact' if v is None else f'v_c = {v:+.4f} m/s'
+        travel = 'travel -' if tt is None else f'travel {tt * 1e3:.3f} ms'
+        self.get_logger().info(f"cycle {m['cycle'] + 1}/{self.sup.cycles} {m['event']}: "
+                               f"{'landed' if m['landed'] else 'MISS'}, {impact}, {travel}")
+
+    def summary(self):
+        """Results of the run so far, JSON-ready."""
+        return {'cycles': self.sup.results, 'skipped': self.sup.skipped}
+
+
+def main(args=None):
+    """Entry point of the ``ilc_supervisor`` executable."""
+    rclpy.init(args=args)
+    try:
+        node = SupervisorNode()
+    except (ParameterError, ValueError) as err:
+        print(f'ilc_supervisor: {err}', file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        while rclpy.ok() and not node.sup.done:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        print(json.dumps({'done': node.sup.done, 'skipped': node.sup.skipped}), file=sys.stderr)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

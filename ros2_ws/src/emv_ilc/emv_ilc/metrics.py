@@ -1,0 +1,65 @@
+"""Per-cycle figures of a valve event (pure Python).
+
+From the event record of the controller (wire coordinates), the plant's
+contacts (/emv/plant_contact) and the instant the armature left its seat
+(from /emv/plant_truth).  On hardware, where no truth topics exist, the
+impact and travel fields are None and the rest still holds.
+"""
+
+import math
+
+from emv_plant.contract import CYCLE_METRICS, EVENT_RECORD
+
+__all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time']
+
+S = EVENT_RECORD.samples
+H = EVENT_RECORD.header
+
+#: the fields of /emv/cycle_metrics and of each summary.json cycle, in order
+METRIC_FIELDS = CYCLE_METRICS.fields
+
+
+def leave_time(truth, origin, t_from):
+    """Last plant time at or after ``t_from`` at which the armature still sat on
+    ``origin`` (+1 / -1) before it was first seen in flight.
+
+    ``truth`` is a sequence of ``(t, seat)`` pairs in time order; None if the
+    armature was never seen leaving.  Resolution: one sample (the armature left
+    within the sample that follows).
+    """
+    last_seated = None
+    for t, seat in truth:
+        if t < t_from - 1e-12:
+            continue
+        if seat == origin:
+            last_seated = t
+        elif seat == 0 and last_seated is not None:
+            return last_seated
+    return None
+
+
+def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_force_peak=0.0):
+    """Figures of one event as a dict keyed by :data:`METRIC_FIELDS`.
+
+    ``contacts``: ``(t, v, seat)`` impacts of the plant; the first one on the
+    target seat after the release is the event's impact.
+    """
+    cycle, event = int(header[H.i_cycle]), int(header[H.i_event])
+    t_release = rows[0][S.i_t] if rows else math.nan
+    impact = next(((t, v) for t, v, seat in contacts
+                   if seat == event and t >= t_release - 1e-12), None)
+    err = [r[S.i_y] - r[S.i_y_d] for r in rows if math.isfinite(r[S.i_y_d])]
+    energy = sum(r[S.i_u_l] * r[S.i_i_l] + r[S.i_u_u] * r[S.i_i_u] for r in rows) * sample_time
+    k_fb = header[H.i_switch_index]
+    return {
+        'cycle': cycle,
+        'event': 'open' if event < 0 else 'close',
+        'landed': bool(header[H.i_landed]) and (impact is not None or not contacts),
+        'contact_velocity': None if impact is None else impact[1],
+        'travel_time': None if impact is None or t_leave is None else impact[0] - t_leave,
+        'switch_time': None if k_fb < 0 else k_fb * sample_time,
+        'rms_error': math.sqrt(sum(e * e for e in err) / len(err)) if err else None,
+        'peak_voltage': max((max(abs(r[S.i_u_l]), abs(r[S.i_u_u])) for r in rows), default=0.0),
+        'coil_energy': energy,
+        'gas_force_peak': gas_force_peak,
+    }

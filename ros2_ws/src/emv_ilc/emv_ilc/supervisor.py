@@ -1,0 +1,118 @@
+"""The valvetrain supervisor's logic, free of ROS.
+
+Runs the engine-like schedule (events alternate open / close, ``dwell``
+samples between one event's end and the next release), the gas-force
+scenario of seed 000 Sec. VII (the peak grows by ``gas_force_step`` every
+``gas_force_every`` cycles, opposing (+) or aiding (-) the opening), and
+one learner per direction.  A record that never arrives, arrives twice or
+has the wrong shape is skipped; a learned feedforward with NaN or beyond
+the supply is never released.
+"""
+
+import math
+
+from emv_ilc.metrics import event_metrics, leave_time
+
+__all__ = ['Supervisor']
+
+OPEN, CLOSE = -1, 1
+
+
+class Supervisor:
+    """Schedule, gas scenario and learners of one run.
+
+    Parameters
+    ----------
+    cycles : int
+        Number of valve events (a cycle is one full armature travel, seed 000).
+    first_event : int
+        -1 (open, the valve starts closed) or +1.
+    dwell_samples : int
+        Samples from an event's last sample to the next release.
+    learners : dict
+        ``{-1: learner or None, +1: learner or None}``; a learner has
+        ``feedforward() -> (u_pre, y_r)`` and ``update(header, rows, contact_velocity)``.
+    """
+
+    def __init__(self, cycles, first_event, dwell_samples, sample_time, supply_voltage,
+                 learners, gas_force_step=0.0, gas_force_every=10, gas_force_sign=1.0):
+        self.cycles = int(cycles)
+        self.next_event = first_event
+        self.dwell = int(dwell_samples)
+        self.sample_time = float(sample_time)
+        self.supply = float(supply_voltage)
+        self.learners = learners
+        self.gas_step = float(gas_force_step) * (1.0 if gas_force_sign >= 0 else -1.0)
+        self.gas_every = int(gas_force_every)
+        self.cycle = 0
+        self.waiting = None           # (cycle, event) commanded, record not yet in
+        self.results = []
+        self.skipped = []
+        self.last_n = None
+
+    @property
+    def done(self):
+        """True when every cycle has a result or was skipped."""
+        return self.cycle >= self.cycles and self.waiting is None
+
+    def gas_force_peak(self, cycle=None):
+        """Peak gas force (N) for ``cycle``: grows by the step every ``gas_every`` cycles."""
+        c = self.cycle if cycle is None else cycle
+        return self.gas_step * (c // self.gas_every) if self.gas_every else 0.0
+
+    def feedforward(self, event):
+        """Checked feedforward of the next ``event``, or None for the controller's own."""
+        learner = self.learners.get(event)
+        if learner is None:
+            return None
+        u_pre, y_r = learner.feedforward()
+        values = list(u_pre) + list(y_r)
+        if not all(map(math.isfinite, values)) or any(abs(u) > self.supply for u in u_pre):
+            raise ValueError(f'learner for event {event} produced an invalid feedforward')
+        return u_pre, y_r
+
+    def next_command(self):
+        """``(cycle, event, n_start)`` of the next event, or None when done.
+
+        The first event releases at sample 0; each further one ``dwell`` samples
+        after the last sample of the previous record, so a lock-step run does
+        not depend on the machine's speed.
+        """
+        if self.cycle >= self.cycles or self.waiting is not None:
+            return None
+        n_start = 0 if self.last_n is None else self.last_n + self.dwell
+        cmd = (self.cycle, self.next_event, n_start)
+        self.waiting = cmd[:2]
+        return cmd
+
+    def record(self, header, rows, contacts, truth):
+        """Ingest an event record; return its metrics dict, or None if skipped.
+
+        ``contacts``: ``(t, v, seat)``; ``truth``: ``(t, seat)`` in time order.
+        """
+        cycle, event = int(header[0]), int(header[1])
+        if self.waiting != (cycle, event) or not rows:
+            self.skipped.append((cycle, event, 'unexpected'))
+            return None
+        self.waiting = None
+        self.last_n = int(rows[-1][1])
+        t_leave = leave_time(truth, -event, rows[0][2])
+        m = event_metrics(header, rows, self.sample_time, contacts, t_leave,
+                          self.gas_force_peak(cycle))
+        learner = self.learners.get(event)
+        if learner is not None:
+            m['ilc'] = learner.update(header, rows, m['contact_velocity'])
+        self.results.append(m)
+        self._advance(event)
+        return m
+
+    def skip(self, reason):
+        """The awaited record did not come: log it as skipped and go on."""
+        if self.waiting is not None:
+            self.skipped.append(self.waiting + (reason,))
+            self._advance(self.waiting[1])
+            self.waiting = None
+
+    def _advance(self, event):
+        self.cycle += 1
+        self.next_event = -event

@@ -1,0 +1,106 @@
+"""ilc_supervisor with a stub controller in one process: schedule, bad records, gas force."""
+
+import math
+
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
+
+from emv_ilc.ilc_supervisor_node import SupervisorNode
+from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+                                PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
+from emv_plant.plant_node import PlantNode
+from test_plant_node import spin_until
+
+T = 1e-4
+
+
+class StubController(Node):
+    """Answers each valve command with a 40-sample event (truth, contact, record)."""
+
+    def __init__(self, context, misbehave=None):
+        super().__init__('stub_controller', context=context)
+        self.commands, self.feedforwards, self.metrics = [], [], []
+        self.misbehave = misbehave or {}
+        self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
+        self.contact = self.create_publisher(Float64MultiArray, PLANT_CONTACT.topic, EMV_QOS)
+        self.truth = self.create_publisher(Float64MultiArray, PLANT_TRUTH.topic, EMV_QOS)
+        self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self.on_cmd, EMV_QOS)
+        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic,
+                                 lambda m: self.feedforwards.append(FEEDFORWARD.unpack(m)),
+                                 EMV_QOS)
+        self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic,
+                                 lambda m: self.metrics.append(CYCLE_METRICS.unpack(m, False)),
+                                 EMV_QOS)
+
+    def on_cmd(self, msg):
+        cycle, event, n0 = VALVE_COMMAND.unpack(msg)
+        self.commands.append((cycle, event, n0))
+        how = self.misbehave.get(int(cycle))
+        if how == 'silent':
+            return
+        rows = []
+        for k in range(40):
+            n = n0 + k
+            seat = -event if k < 2 else (0.0 if k < 35 else event)
+            self.truth.publish(PLANT_TRUTH.pack((n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat)))
+            y = -event * 4e-3 * math.cos(math.pi * k / 35) if k < 35 else event * 4e-3
+            rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
+                         y + 1e-5 if k > 30 else math.nan, math.nan))
+        self.contact.publish(PLANT_CONTACT.pack(((n0 + 34.5) * T, event * 0.2, event)))
+        header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0)
+        if how == 'bad_shape':
+            msg = EVENT_RECORD.pack(header, rows)
+            msg.data = list(msg.data)[:-3]
+            self.rec.publish(msg)
+            return
+        self.rec.publish(EVENT_RECORD.pack(header, rows))
+        if how == 'twice':
+            self.rec.publish(EVENT_RECORD.pack(header, rows))
+
+
+def run(ctx, stub_kwargs=None, **params):
+    sup = SupervisorNode(learners={}, context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    stub = StubController(ctx, **(stub_kwargs or {}))
+    ex = SingleThreadedExecutor(context=ctx)
+    for n in (sup, stub):
+        ex.add_node(n)
+    return sup, stub, ex
+
+
+def test_schedule_alternates_with_dwell_and_reports_metrics(ros_context):
+    sup, stub, ex = run(ros_context, cycles=4, dwell=0.002)
+    spin_until(ex, lambda: sup.sup.done and len(stub.metrics) == 4)
+    assert [c[1] for c in stub.commands] == [-1.0, 1.0, -1.0, 1.0]
+    assert stub.commands[0][2] == 0.0                     # first release at t = 0
+    for prev, nxt in zip(stub.commands, stub.commands[1:]):
+        assert nxt[2] == prev[2] + 39 + 20                 # last record sample + dwell
+    m = sup.sup.results[0]
+    assert m['event'] == 'open' and m['landed']
+    assert m['contact_velocity'] == pytest.approx(-0.2)    # opening: downwards
+    assert m['travel_time'] == pytest.approx(34.5 * T - 1 * T)   # left after sample 1
+    assert m['switch_time'] == pytest.approx(31 * T)
+    assert m['peak_voltage'] == 50.0 and m['coil_energy'] == pytest.approx(40 * 50.0 * T)
+    assert stub.metrics[0][CYCLE_METRICS.i_event] == -1.0
+
+
+def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
+    sup, stub, ex = run(ros_context, {'misbehave': {0: 'twice', 1: 'bad_shape', 2: 'silent'}},
+                        cycles=4, record_timeout=0.5)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [r['cycle'] for r in sup.sup.results] == [0, 3]
+    reasons = [s[2] for s in sup.sup.skipped]
+    assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
+
+
+def test_gas_force_scenario_steps_the_plant_parameter(ros_context):
+    plant = PlantNode(context=ros_context)
+    sup, stub, ex = run(ros_context, cycles=5, gas_force_step=2.0, gas_force_every=2,
+                        gas_force_sign=-1.0)
+    ex.add_node(plant)
+    spin_until(ex, lambda: sup.sup.done)
+    assert plant.plant.sim.gas_force_peak == pytest.approx(-4.0)
+    assert [r['gas_force_peak'] for r in sup.sup.results] == [0.0, 0.0, -2.0, -2.0, -4.0]
