@@ -20,5 +20,8 @@ setup(
     maintainer_email='dev@emv-bench.local',
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'analyze = emv_bringup.analyze:main',
+        'recorder_node = emv_bringup.recorder_node:main',
+    ]},
 )

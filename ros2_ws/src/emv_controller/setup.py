@@ -21,6 +21,7 @@ setup(
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
     entry_points={'console_scripts': [
+        'compare_controllers = emv_controller.comparison:main',
         'controller_node = emv_controller.controller_node:main',
         'open_loop_node = emv_controller.open_loop_node:main',
     ]},

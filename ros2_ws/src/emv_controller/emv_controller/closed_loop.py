@@ -49,8 +49,10 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
         if not (math.isfinite(u_l) and math.isfinite(u_u)):
             raise FloatingPointError(f'controller returned ({u_l}, {u_u}) at k = {k}')
         u_l, u_u = actuator.apply(u_l), actuator.apply(u_u)
+        i_true = model.currents(sim.state)
         trace.append({'k': k, 't': sim.t, 'y': sim.state[0], 'v': sim.state[1],
-                      'u_l': u_l, 'u_u': u_u, 'phase': core.phase, **core.signals})
+                      'i_l': i_true[0], 'i_u': i_true[1], 'u_l': u_l, 'u_u': u_u,
+                      'phase': core.phase, **core.signals})
         was_seated = sim.seat
         for c in sim.step(u_l, u_u):
             if contact is None and c.seat == catch:

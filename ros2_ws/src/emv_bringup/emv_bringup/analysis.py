@@ -1,0 +1,118 @@
+"""Offline analysis of a testbench bag (rosbags AnyReader; no rclpy needed).
+
+Rebuilds every valve event from the recorded topics alone: the controller's
+/emv/event_record, the plant's /emv/plant_contact and /emv/plant_truth, and
+computes the same per-cycle figures the supervisor publishes live
+(:func:`emv_ilc.metrics.event_metrics`), so the two can be compared.
+"""
+
+import csv
+import json
+import math
+from collections import namedtuple
+from pathlib import Path
+
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time
+from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, PLANT_CONTACT, PLANT_TRUTH)
+
+__all__ = ['Run', 'load', 'summarise', 'write_outputs']
+
+#: what a bag holds for analysis
+Run = namedtuple('Run', 'records contacts truth live_metrics sample_time counts')
+
+
+def load(bag):
+    """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
+    records, contacts, truth, live = [], [], [], []
+    counts = {}
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with AnyReader([Path(bag)], default_typestore=store) as reader:
+        for c in reader.connections:
+            counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+        wanted = [c for c in reader.connections
+                  if c.topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
+                                 CYCLE_METRICS.topic)]
+        for conn, _, raw in reader.messages(connections=wanted):
+            msg = reader.deserialize(raw, conn.msgtype)
+            if conn.topic == EVENT_RECORD.topic:
+                records.append(EVENT_RECORD.unpack(msg))
+            elif conn.topic == PLANT_CONTACT.topic:
+                contacts.append(tuple(float(x) for x in msg.data))
+            elif conn.topic == PLANT_TRUTH.topic:
+                d = msg.data
+                truth.append((float(d[PLANT_TRUTH.i_t]), float(d[PLANT_TRUTH.i_seat]),
+                              float(d[PLANT_TRUTH.i_y]), float(d[PLANT_TRUTH.i_v]),
+                              float(d[PLANT_TRUTH.i_f_gas])))
+            else:
+                live.append(dict(zip(METRIC_FIELDS, (float(x) for x in msg.data))))
+    truth.sort()
+    contacts.sort()
+    ts = [t for t, *_ in truth[:2]]
+    sample_time = ts[1] - ts[0] if len(ts) == 2 else 1e-4
+    return Run(records, contacts, truth, live, sample_time, counts)
+
+
+def summarise(run, model='', controller=''):
+    """summary.json content: ``{model, controller, cycles: [...], ...}`` (CONTRACT.md)."""
+    seats = [(t, seat) for t, seat, *_ in run.truth]
+    gas = {int(m['cycle']): m['gas_force_peak'] for m in run.live_metrics}
+    cycles = []
+    for header, rows in run.records:
+        event = int(header[EVENT_RECORD.header.i_event])
+        t_leave = leave_time(seats, -event, rows[0][EVENT_RECORD.samples.i_t]) if rows else None
+        m = event_metrics(header, rows, run.sample_time, run.contacts if run.truth else (),
+                          t_leave, gas.get(int(header[0]), 0.0))
+        cycles.append(m)
+    soft = [abs(c['contact_velocity']) for c in cycles if c['contact_velocity'] is not None]
+    return {
+        'model': model, 'controller': controller, 'cycles': cycles,
+        'landed': sum(c['landed'] for c in cycles), 'missed': sum(not c['landed'] for c in cycles),
+        'last_contact_velocity': cycles[-1]['contact_velocity'] if cycles else None,
+        'median_abs_contact_velocity': sorted(soft)[len(soft) // 2] if soft else None,
+        'topic_counts': run.counts,
+    }
+
+
+def agrees_with_live(summary, live, tol=1e-9):
+    """Cycles whose offline figures differ from the supervisor's live ones."""
+    live_by = {int(m['cycle']): m for m in live}
+    bad = []
+    for c in summary['cycles']:
+        m = live_by.get(c['cycle'])
+        if m is None:
+            bad.append((c['cycle'], 'missing live'))
+            continue
+        for f in ('contact_velocity', 'travel_time', 'switch_time', 'peak_voltage'):
+            a, b = c[f], m[f]
+            if (a is None) != math.isnan(b) or (a is not None and abs(a - b) > tol * max(1, abs(b))):
+                bad.append((c['cycle'], f))
+    return bad
+
+
+def write_outputs(summary, out):
+    """Write ``summary.json`` and ``cycles.csv`` into ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'summary.json').write_text(json.dumps(summary, indent=1))
+    with open(out / 'cycles.csv', 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(METRIC_FIELDS)
+        for c in summary['cycles']:
+            w.writerow(['' if c[k] is None else c[k] for k in METRIC_FIELDS])
+
+
+def table(summary):
+    """The per-cycle table as text lines."""
+    lines = [f"{'cycle':>5} {'event':>5} {'landed':>6} {'v_c m/s':>9} {'travel ms':>9} "
+             f"{'switch ms':>9} {'rms um':>7} {'peak V':>7} {'F_gas N':>7}"]
+    for c in summary['cycles']:
+        def f(x, scale=1.0, fmt='9.4f'):
+            return format(x * scale, fmt) if x is not None else ' ' * (int(fmt.split('.')[0]) - 1) + '-'
+        lines.append(f"{c['cycle'] + 1:>5} {c['event']:>5} {str(c['landed']):>6} "
+                     f"{f(c['contact_velocity'], 1, '+9.4f')} {f(c['travel_time'], 1e3, '9.3f')} "
+                     f"{f(c['switch_time'], 1e3, '9.3f')} {f(c['rms_error'], 1e6, '7.1f')} "
+                     f"{c['peak_voltage']:7.1f} {c['gas_force_peak']:+7.1f}")
+    return lines

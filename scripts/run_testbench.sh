@@ -1,0 +1,135 @@
+#!/usr/bin/env bash
+# The main job: plant, controller, ILC supervisor and recorder as separate
+# processes for a number of valve cycles; then summary.json, cycles.csv and
+# plots from the bag.  Works from a fresh checkout (sets up on first use).
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+
+usage() {
+  cat <<EOF
+usage: scripts/run_testbench.sh [options]
+  --cycles N            valve cycles (events; default 40)
+  --controller NAME     lqr | posflux | clf | flatness | pi (default lqr)
+  --model NAME          hoffmann2003 | hoffmann2003_printed | peterson2006 | chung2007
+                        (default hoffmann2003)
+  --no-ilc              inner loop only, no learning
+  --gas-force-ramp N    gas-force peak grows by N newtons every 10 cycles (default 0)
+  --gas-force-sign +|-  + opposes the opening (default), - aids it
+  --noise on|off        seed 000 sensor noise (default off)
+  --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
+  -h, --help            this text
+Writes DIR/bag (rosbag2, MCAP), DIR/summary.json, DIR/cycles.csv, DIR/*.png, DIR/logs/.
+EOF
+}
+
+cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 sign=1.0 noise=false out=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --cycles) cycles=$2; shift 2;;
+    --controller) controller=$2; shift 2;;
+    --model) model=$2; shift 2;;
+    --no-ilc) ilc=false; shift;;
+    --gas-force-ramp) ramp=$2; shift 2;;
+    --gas-force-sign) case "$2" in +) sign=1.0;; -) sign=-1.0;;
+                        *) echo "run_testbench: --gas-force-sign takes + or -" >&2; exit 2;; esac
+                      shift 2;;
+    --noise) case "$2" in on) noise=true;; off) noise=false;;
+               *) echo "run_testbench: --noise takes on or off" >&2; exit 2;; esac; shift 2;;
+    --out) out=$2; shift 2;;
+    -h|--help) usage; exit 0;;
+    *) echo "run_testbench: unknown option $1" >&2; usage >&2; exit 2;;
+  esac
+done
+case "$cycles" in ''|*[!0-9]*) echo "run_testbench: --cycles takes a positive integer" >&2; exit 2;; esac
+case "$ramp" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-ramp takes newtons >= 0" >&2; exit 2;; esac
+[[ "$ramp" == *.* ]] || ramp="$ramp.0"
+
+"$root/scripts/setup.sh" -q
+set +u   # colcon's setup.bash reads unset variables
+# shellcheck disable=SC1091
+source "$root/scripts/env.sh"
+set -u
+config="$root/ros2_ws/install/emv_bringup/share/emv_bringup/config/$model.yaml"
+[ -f "$config" ] || { echo "run_testbench: no configuration for model '$model' ($config)" >&2; exit 2; }
+
+out=${out:-$root/out/run-$(date +%Y%m%d-%H%M%S)}
+if [ -e "$out/bag" ]; then echo "run_testbench: $out/bag exists; choose another --out" >&2; exit 2; fi
+mkdir -p "$out/logs"
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( (RANDOM % 200) + 1 ))}
+
+declare -A pids
+start() {   # start NAME PKG EXE ARGS...: one node as its own process, log in $out/logs
+  local name=$1 pkg=$2 exe=$3; shift 3
+  if command -v ros2 >/dev/null 2>&1; then
+    ros2 run "$pkg" "$exe" "$@" > "$out/logs/$name.log" 2>&1 &
+  else
+    "$root/ros2_ws/install/$pkg/lib/$pkg/$exe" "$@" > "$out/logs/$name.log" 2>&1 &
+  fi
+  pids[$name]=$!
+}
+
+stop_all() {
+  local name
+  for name in "${!pids[@]}"; do kill -INT "${pids[$name]}" 2>/dev/null || true; done
+  for _ in $(seq 100); do
+    local alive=0
+    for name in "${!pids[@]}"; do kill -0 "${pids[$name]}" 2>/dev/null && alive=1; done
+    [ $alive -eq 0 ] && return 0
+    sleep 0.1
+  done
+  for name in "${!pids[@]}"; do kill -KILL "${pids[$name]}" 2>/dev/null || true; done
+}
+
+interrupted=0
+on_signal() { interrupted=1; echo; echo "run_testbench: stopping (signal); keeping what was recorded"; }
+trap on_signal INT TERM
+
+echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $ramp N/10 cycles" \
+     "(sign $sign), noise $noise, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $out"
+start recorder emv_bringup recorder_node --ros-args -p "output:=$out/bag"
+sleep 1   # the recorder discovers the topics as they appear; give it a head start
+start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
+start controller emv_controller controller_node --ros-args --params-file "$config" \
+  -p "controller:=$controller"
+start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
+  -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
+  -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign"
+
+status=0 shown=0
+while :; do
+  if ! kill -0 "${pids[supervisor]}" 2>/dev/null; then
+    wait "${pids[supervisor]}" || status=$?
+    unset 'pids[supervisor]'
+    [ $status -eq 0 ] || echo "run_testbench: the supervisor failed (exit $status), see $out/logs/supervisor.log" >&2
+    break
+  fi
+  for name in plant controller recorder; do
+    if ! kill -0 "${pids[$name]}" 2>/dev/null; then
+      echo "run_testbench: $name died, see $out/logs/$name.log:" >&2
+      tail -5 "$out/logs/$name.log" >&2
+      unset "pids[$name]"; status=1
+    fi
+  done
+  [ $status -eq 0 ] && [ $interrupted -eq 0 ] || break
+  lines=$(grep -c '\] cycle ' "$out/logs/supervisor.log" 2>/dev/null || true)
+  if [ "${lines:-0}" -gt "$shown" ]; then
+    grep '\] cycle ' "$out/logs/supervisor.log" | sed -n "$((shown + 1)),${lines}p" \
+      | sed 's/.*\] cycle /  cycle /'
+    shown=$lines
+  fi
+  sleep 0.2
+done
+stop_all
+trap - INT TERM
+
+if [ ! -f "$out/bag/metadata.yaml" ]; then
+  echo "run_testbench: no complete bag in $out/bag, see $out/logs/recorder.log" >&2
+  exit 1
+fi
+echo "run_testbench: analysing $out/bag"
+analyze_status=0
+"$root/ros2_ws/install/emv_bringup/lib/emv_bringup/analyze" "$out/bag" --out "$out" \
+  --model "$model" --controller "$controller" || analyze_status=$?
+[ $interrupted -eq 1 ] && exit 130
+[ $status -ne 0 ] && exit $status
+exit $analyze_status
