@@ -15,8 +15,6 @@ import sys
 import time
 from collections import Counter
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
@@ -25,8 +23,8 @@ from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.models import MODELS, make_model
-from emv_plant.node_params import declare_specs
-from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.parameters import Spec, check_specs, finite, one_of
 
 __all__ = ['ControllerNode', 'PARAMETERS', 'main']
 
@@ -203,21 +201,7 @@ class ControllerNode(Node):
 
 def main(args=None):
     """Entry point of the ``controller_node`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = ControllerNode()
-    except (ParameterError, ValueError) as err:
-        print(f'controller_node: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -11,12 +11,11 @@ echo controller of the plant benchmark.  Stops after ``samples`` commands
 import math
 import sys
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from emv_plant.contract import EMV_QOS, MEASUREMENT, VOLTAGE_COMMAND
+from emv_plant.node_tools import run_node
 
 __all__ = ['OpenLoopNode', 'main']
 
@@ -53,22 +52,7 @@ class OpenLoopNode(Node):
 
 def main(args=None):
     """Entry point of the ``open_loop_node`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = OpenLoopNode()
-    except ValueError as err:
-        print(f'open_loop_node: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        while rclpy.ok() and not node.done:
-            rclpy.spin_once(node, timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(OpenLoopNode, args, until=lambda node: node.done)
 
 
 if __name__ == '__main__':

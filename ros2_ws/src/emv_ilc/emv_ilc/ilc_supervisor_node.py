@@ -14,8 +14,6 @@ import sys
 import time
 from collections import deque
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -27,8 +25,8 @@ from emv_ilc.supervisor import Supervisor
 from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError,
                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
 from emv_plant.models import MODELS
-from emv_plant.node_params import declare_specs
-from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.parameters import Spec, check_specs, finite, one_of
 
 __all__ = ['PARAMETERS', 'SupervisorNode', 'main']
 
@@ -200,25 +198,14 @@ class SupervisorNode(Node):
         return {'cycles': self.sup.results, 'skipped': self.sup.skipped}
 
 
+def _report(node):
+    print(json.dumps({'done': node.sup.done, 'cycles': len(node.sup.results),
+                      'skipped': node.sup.skipped}), file=sys.stderr)
+
+
 def main(args=None):
     """Entry point of the ``ilc_supervisor`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = SupervisorNode()
-    except (ParameterError, ValueError) as err:
-        print(f'ilc_supervisor: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        while rclpy.ok() and not node.sup.done:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        print(json.dumps({'done': node.sup.done, 'skipped': node.sup.skipped}), file=sys.stderr)
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SupervisorNode, args, until=lambda node: node.sup.done, on_exit=_report)
 
 
 if __name__ == '__main__':

@@ -13,15 +13,13 @@ Run: ``ros2 run emv_plant plant_node --ros-args -p model:=peterson2006``
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
-from emv_plant.node_params import declare_specs
+from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
 
@@ -162,22 +160,7 @@ class PlantNode(Node):
 
 def main(args=None):
     """Entry point of the ``plant_node`` executable."""
-    rclpy.init(args=args)
-    try:
-        node = PlantNode()
-    except ParameterError as err:
-        print(f'plant_node: {err}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.report()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(PlantNode, args, on_exit=PlantNode.report)
 
 
 if __name__ == '__main__':
