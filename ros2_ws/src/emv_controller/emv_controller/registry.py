@@ -1,11 +1,12 @@
 """Controller cores by the name the controller node's ``controller`` parameter uses."""
 
+from emv_controller.clf import SontagController
 from emv_controller.lqr_observer import LQRObserverController
 
 __all__ = ['CONTROLLERS', 'make_controller']
 
 #: name -> EventController subclass
-CONTROLLERS = {cls.name: cls for cls in (LQRObserverController,)}
+CONTROLLERS = {cls.name: cls for cls in (LQRObserverController, SontagController)}
 
 
 def make_controller(name, model, sample_time, supply_voltage, **options):
