@@ -93,7 +93,7 @@ start controller emv_controller controller_node --ros-args --params-file "$confi
   -p "controller:=$controller"
 start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
   -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
-  -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign"
+  -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
 
 status=0 shown=0
 while :; do

@@ -63,7 +63,7 @@ def test_switches_at_minus_3_70_mm_and_lands(lqr):
     assert lqr.switch_index is not None and lqr.y_fb <= -3.70e-3
     before = r.trace[lqr.switch_index - 1]
     assert before['phase'] == 'preset' and before['y_hat'] > -3.70e-3
-    assert all(row['u_u'] == 0.0 for row in r.trace)       # upper coil disconnected
+    assert all(row['u_u'] == 0.0 for row in r.trace)       # released at t = 0: no current
 
 
 def test_a_preset_voltage_exists_that_lands_softly_in_about_4_ms(lqr):

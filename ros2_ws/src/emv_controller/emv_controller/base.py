@@ -35,6 +35,8 @@ PHASES = ('release', 'preset', 'feedback', 'landed')
 
 # seed 000 Sec. IV: contact when Y - (Y_l + h) < 1e-5 m
 LANDED_GAP = 1.0e-5
+# releasing-coil current (A) below which the release drive stops
+RELEASE_CURRENT = 0.02
 
 
 def landed(y, y_seat):
@@ -95,6 +97,12 @@ class EventController:
     def update(self, sample):
         """Return ``(u_l, u_u)`` (V, finite, within the supply) for ``sample``."""
         raise NotImplementedError
+
+    def release_voltage(self, i_releasing):
+        """Voltage on the releasing (upper) coil: minus the supply while it still
+        carries current, then 0 (fast demagnetisation through the H-bridge,
+        instead of letting the holding flux decay with the coil's L/R)."""
+        return -self.supply if i_releasing > RELEASE_CURRENT else 0.0
 
     def clip(self, u):
         """``u`` limited to plus/minus the supply (NaN never leaves a core)."""

@@ -6,8 +6,9 @@ Design (at start-up, from the model): linearisation at the contact point
 observer discretised by Tustin's method (``sample_system``).  Only the
 position is measured (c0 = [1 0 0]).
 
-Event (Sec. IV, Fig. 6): the upper coil is disconnected at release
-(``u_u = 0``); the lower coil gets the preset voltage ``U_pre[k]`` until the
+Event (Sec. IV, Fig. 6): the upper coil is disconnected at release (here:
+driven at minus the supply until its current is gone, then 0, so a held
+armature is released as fast as the paper's idealised release); the lower coil gets the preset voltage ``U_pre[k]`` until the
 filtered position reaches ``Y_fb = -3.70 mm``; then the observer-based
 feedback tracks the reference ``y_r`` (the ILC's, else the desired
 trajectory of Eq. (9) from the estimated ``Y_fb``, ``V_fb``).  The observer is
@@ -166,7 +167,7 @@ class LQRObserverController(EventController):
                 self.phase = 'landed'
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
                         'y_d': y_d, 'y_r': y_r}
-        return u_l, 0.0
+        return u_l, self.release_voltage(s.i_u)
 
     def closed_loop(self):
         """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).

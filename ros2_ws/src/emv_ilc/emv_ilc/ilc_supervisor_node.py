@@ -22,8 +22,9 @@ from std_msgs.msg import Float64MultiArray
 from emv_controller.registry import CONTROLLERS
 from emv_ilc.metrics import METRIC_FIELDS
 from emv_ilc.supervisor import Supervisor
-from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError,
-                                PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
+from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+                                FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
+                                VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.models import MODELS
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
@@ -55,10 +56,15 @@ PARAMETERS = (
          'sign of the gas force'),
     Spec('plant_node', 'plant_node', 'node name', lambda x: isinstance(x, str) and bool(x),
          'node whose gas_force_peak parameter the scenario sets (simulator only)'),
+    Spec('wait_for_recorder', '', 'node name, or empty', lambda x: isinstance(x, str),
+         'before the first event, wait until this node subscribes to every topic of the graph'),
     Spec('record_timeout', 10.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
          'a cycle whose record has not come after this long is skipped'),
 )
 _TICK = 0.01
+_GRAPH_TOPICS = (CLOCK, MEASUREMENT.topic, PLANT_TRUTH.topic, PLANT_CONTACT.topic,
+                 VOLTAGE_COMMAND.topic, EVENT_RECORD.topic, VALVE_COMMAND.topic,
+                 FEEDFORWARD.topic, CYCLE_METRICS.topic)
 # wall time a record waits for the contact / truth messages of its event
 _SETTLE = 0.02
 
@@ -80,12 +86,12 @@ class SupervisorNode(Node):
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         self.params = p
         supply = p['supply_voltage'] or MODELS[p['model']].default_supply
-        if learners is None:
+        if learners is None and p['ilc']:
             from emv_ilc.learners import make_learners
-            learners = make_learners(p, supply) if p['ilc'] else {}
+            learners = make_learners(p, supply)
         first = -1 if p['initial_state'] == 'closed' else 1
         self.sup = Supervisor(p['cycles'], first, round(p['dwell'] / p['sample_time']),
-                              p['sample_time'], supply, learners, p['gas_force_step'],
+                              p['sample_time'], supply, learners or {}, p['gas_force_step'],
                               p['gas_force_every'], p['gas_force_sign'])
         self.contacts = deque(maxlen=1000)
         self.truth = deque(maxlen=200000)
@@ -93,6 +99,7 @@ class SupervisorNode(Node):
         self._gas_future = None
         self._sent_at = None
         self._records = deque()
+        self._started = False
         self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
         self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
         self._metrics = self.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
@@ -151,8 +158,10 @@ class SupervisorNode(Node):
             return
         if sup.done or self._gas_future is not None:
             return
-        if self._valve.get_subscription_count() == 0:
-            return                      # the controller is not discovered yet
+        if not self._started:
+            self._started = self._ready()
+            if not self._started:
+                return
         gas = sup.gas_force_peak()
         if gas != self._gas_applied and self.params['gas_force_step']:
             self._gas_future = self._plant_params.set_parameters(
@@ -160,6 +169,24 @@ class SupervisorNode(Node):
             self._gas_future.add_done_callback(lambda f, g=gas: self._gas_done(f, g))
             return
         self._command()
+
+    def _ready(self):
+        """Discovery gate before the first event: controller and plant matched,
+        and (if named) the recorder subscribed to every topic, so nothing of
+        the run is missed."""
+        if self._valve.get_subscription_count() == 0 or self._ff.get_subscription_count() == 0:
+            return False
+        for topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic):
+            if self.count_publishers(topic) == 0:
+                return False
+        recorder = self.params['wait_for_recorder']
+        if recorder:
+            for topic in _GRAPH_TOPICS:
+                subs = self.get_subscriptions_info_by_topic(topic)
+                if not any(info.node_name == recorder for info in subs):
+                    return False
+        self.get_logger().info('graph discovered: starting')
+        return True
 
     def _gas_done(self, future, gas):
         self._gas_future = None

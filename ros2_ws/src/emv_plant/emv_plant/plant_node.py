@@ -3,7 +3,7 @@
 Lock-step (default): publish measurement n, wait for voltage command n,
 integrate one sample, publish n + 1.  While no command comes (discovery, or a
 controller restarting) the current measurement is re-published every
-``republish_period``.  Real time: a wall-clock timer integrates each sample
+``republish_period`` (clock, truth and measurement of that sample).  Real time: a wall-clock timer integrates each sample
 with the last command held; late commands are counted.
 
 Run: ``ros2 run emv_plant plant_node --ros-args -p model:=peterson2006``
@@ -108,8 +108,8 @@ class PlantNode(Node):
 
     def _on_republish(self):
         n = self.plant.sim.n
-        if n == self._last_progress:
-            self._meas_pub.publish(MEASUREMENT.pack(self.plant.measurement(), self._meas_msg))
+        if n == self._last_progress:   # the whole sample, so late joiners see its truth too
+            self._publish_sample()
         self._last_progress = n
 
     def _on_set_parameters(self, params):
