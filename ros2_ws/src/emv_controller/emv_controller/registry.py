@@ -1,12 +1,15 @@
 """Controller cores by the name the controller node's ``controller`` parameter uses."""
 
 from emv_controller.clf import SontagController
+from emv_controller.flatness import FlatnessController
 from emv_controller.lqr_observer import LQRObserverController
+from emv_controller.pi_current import PICurrentController
 
 __all__ = ['CONTROLLERS', 'make_controller']
 
 #: name -> EventController subclass
-CONTROLLERS = {cls.name: cls for cls in (LQRObserverController, SontagController)}
+CONTROLLERS = {cls.name: cls for cls in (LQRObserverController, SontagController,
+                                          FlatnessController, PICurrentController)}
 
 
 def make_controller(name, model, sample_time, supply_voltage, **options):
