@@ -146,3 +146,15 @@ def test_truth_fields():
     n, t, y, v, phi_l, phi_u, f_gas, seat = sim.truth()
     assert (n, t, seat) == (1, pytest.approx(1e-4), 0.0)
     assert v < 0.0 and phi_l > 0.0 and phi_u == 0.0
+
+
+def test_marginal_hold_on_the_seat_does_not_hang():
+    """Found by the ILC work: an armature landing with a flux too weak to hold it
+    left and re-hit the seat at the same instant forever."""
+    model = make_model('hoffmann2003')
+    sim = Simulator(model, 1e-4)
+    sim.state = [-0.0039920533548515776, -0.14716543694743572, 0.09163046266621017, 0.0]
+    sim.seat = 0
+    for _ in range(50):
+        sim.step(140.71182367952798, 0.0)
+    assert sim.n == 50 and all(map(math.isfinite, sim.state))

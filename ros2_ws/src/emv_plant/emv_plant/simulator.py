@@ -41,6 +41,8 @@ Contact = namedtuple('Contact', 't v seat')
 _DEFAULT_RATE_STEP = 0.1
 _MAX_SUBSTEPS = 32
 _RK4_STABLE = 2.5
+# seat events (impacts, departures) one substep may hold before it is an error
+_MAX_EVENTS = 1000
 # root-finding tolerance on the event instant inside a substep (brentq minimum)
 _RTOL = 4.0 * 2.220446049250313e-16 + 1e-18
 
@@ -193,7 +195,9 @@ class Simulator:
 
     def _advance(self, t, h, contacts, segment):
         """Advance ``h`` from time ``t``, handling seat events inside."""
-        while h > 0.0:
+        for _ in range(_MAX_EVENTS):
+            if h <= 0.0:
+                return
             s0 = self.state
             if self.seat:
                 s1, at = segment(self._seated_rhs, s0, h)
@@ -217,6 +221,13 @@ class Simulator:
                     self.state = s1
                     return
                 lo = 0.0
+                if s0[0] == side * ys and s0[1] == 0.0:
+                    # left the seat at rest at the start of this substep and is back
+                    # on it by its end: a hop shorter than a substep, so it stays
+                    self.seat = side
+                    self.opening = False
+                    self.state = segment(self._seated_rhs, s0, h)[0]
+                    return
                 if s0[0] == side * ys:
                     # rebounded off this seat and back within the substep:
                     # the impact follows the apex (where v changes sign)
@@ -236,6 +247,8 @@ class Simulator:
                 self.state = s
             t += tau
             h -= tau
+        raise FloatingPointError(f'more than {_MAX_EVENTS} seat events in one substep at '
+                                 f't = {t} s: the contact logic is not progressing')
 
     # -- outputs --------------------------------------------------------------
 
