@@ -28,14 +28,22 @@ __all__ = ['LQRObserverController', 'desired_trajectory']
 # samples the estimate must stay within 10 um of the seat to count as landed
 _LANDED_SAMPLES = 3
 _LANDED_GAP = 1.0e-5
+# estimated gap (m) beyond which a 'landed' armature is caught again by the feedback
+_RECATCH_GAP = 5.0e-5
 
 
-def desired_trajectory(y_fb, v_fb, y_seat, t):
-    """Eq. (9): ``Y_d(t)`` at ``t`` seconds after the switch (lower seat at ``-y_seat``)."""
-    gap = y_fb + y_seat
+def desired_trajectory(y_fb, v_fb, y_seat, t, beyond=0.0):
+    """Eq. (9): ``Y_d(t)`` at ``t`` seconds after the switch (lower seat at ``-y_seat``).
+
+    With ``beyond`` > 0 the exponential aims that far past the seat, so a loop
+    that tracks it makes contact (with about ``|V_fb| beyond / gap``) instead of
+    creeping towards the seat for ever; ``beyond = 0`` is Eq. (9) as printed.
+    """
+    end = -y_seat - beyond
+    gap = y_fb - end
     if gap <= 0.0 or v_fb >= 0.0:
-        return -y_seat
-    return -y_seat + gap * math.exp(v_fb / gap * t)
+        return end
+    return max(end + gap * math.exp(v_fb / gap * t), end)
 
 
 def _rows(m):
@@ -59,13 +67,16 @@ class LQRObserverController(EventController):
     u_pre : float, optional
         Preset voltage when no feedforward is given; default the equilibrium
         voltage at the contact point, which presets the flux towards Phi^0.
+    beyond : float
+        The default desired trajectory (Eq. (9)) aims this far past the seat
+        (m), so that tracking it lands; the paper counts contact at a 10 um gap.
     """
 
     name = 'lqr'
     reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
-                 observer_factor=4.0, u_pre=None):
+                 observer_factor=4.0, u_pre=None, beyond=10.0e-6):
         super().__init__(model, sample_time, supply_voltage)
         lin = linearise_at_contact(model)
         self.lin = lin
@@ -91,9 +102,11 @@ class LQRObserverController(EventController):
         self._kdu = sum(kvec[i] * self._dd[i][0] for i in range(3))
         self._kdy = sum(kvec[i] * self._dd[i][1] for i in range(3))
         self._kc = tuple(sum(kvec[i] * self._cd[i][j] for i in range(3)) for j in range(3))
+        self.beyond = float(beyond)
         self.u_eq = lin.u0
         self.u_pre_default = lin.u0 if u_pre is None else float(u_pre)
         self.u_hold = hold_voltage(model)
+        self.i_eq = lin.u0 / model.coil_resistance()
         self.start()
 
     def start(self, feedforward=None):
@@ -106,6 +119,7 @@ class LQRObserverController(EventController):
         x0 = (self.model.y_seat - self.lin.y0, 0.0, -self.lin.c0)
         self._z = self._state_from_estimate(x0)
         self._near = 0
+        self._holding = False
         self.signals = {}
 
     def _state_from_estimate(self, x):
@@ -127,7 +141,7 @@ class LQRObserverController(EventController):
     def y_desired(self, j):
         """Eq. (9) ``j`` samples after the switch (the lower seat before it)."""
         return desired_trajectory(self.y_fb, self.v_fb, self.model.y_seat,
-                                  j * self.sample_time)
+                                  j * self.sample_time, self.beyond)
 
     def update(self, s):
         """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
@@ -143,10 +157,17 @@ class LQRObserverController(EventController):
                 self.y_fb = x_hat[0] + self.lin.y0
                 self.v_fb = x_hat[1]
         y_r = y_d = math.nan
-        if self.phase == 'feedback':
+        if self.phase == 'landed' and not self._holding:
+            # keep the feedback on until the coil carries the seat-equilibrium
+            # current: an open-loop hold voltage with the flux still short lets
+            # the spring pull the armature off again
+            self._holding = s.i_l >= self.i_eq
+        if self.phase == 'feedback' or (self.phase == 'landed' and not self._holding):
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            y_r = self._reference(j)
+            # landed by the estimate: press on past the seat until the current holds
+            y_r = self._reference(j) if self.phase == 'feedback' else \
+                -self.model.y_seat - self.beyond
             c = self.N * (y_r - self.lin.y0) - sum(self._kc[j2] * z[j2] for j2 in range(3)) \
                 - self._kdy * y_dev
             u_dev = c / (1.0 + self._kdu)
@@ -161,10 +182,14 @@ class LQRObserverController(EventController):
         self._z = tuple(sum(self._ad[i][j] * z[j] for j in range(3))
                         + self._bd[i][0] * w[0] + self._bd[i][1] * w[1] for i in range(3))
         y_hat = x_hat[0] + self.lin.y0
+        gap = y_hat + self.model.y_seat
         if self.phase == 'feedback':
-            self._near = self._near + 1 if y_hat + self.model.y_seat < _LANDED_GAP else 0
+            self._near = self._near + 1 if gap < _LANDED_GAP else 0
             if self._near >= _LANDED_SAMPLES:
                 self.phase = 'landed'
+        elif self.phase == 'landed' and gap > _RECATCH_GAP:
+            # it turned back before the seat held it: catch it again
+            self.phase, self._holding, self._near = 'feedback', False, 0
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
                         'y_d': y_d, 'y_r': y_r}
         return u_l, self.release_voltage(s.i_u)

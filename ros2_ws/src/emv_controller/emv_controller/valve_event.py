@@ -115,7 +115,9 @@ class ValveEventRunner:
         row = [k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u, float(PHASES.index(core.phase))]
         row += [mirror * sig.get(name, math.nan) for name in _SIGNALS]
         rec.rows.append(row)
-        if core.phase == 'landed' and self._landed_at is None:
+        if core.phase != 'landed':
+            self._landed_at = None          # (again) in flight
+        elif self._landed_at is None:
             self._landed_at = k
         done_landed = self._landed_at is not None and k - self._landed_at >= self.post_samples
         if done_landed or k + 1 >= self.max_samples:
