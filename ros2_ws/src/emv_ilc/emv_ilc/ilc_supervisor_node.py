@@ -39,6 +39,8 @@ PARAMETERS = (
     Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
          'seat the valve starts on (the first event leaves it)'),
     Spec('ilc', True, 'true | false', one_of(True, False), 'learn the feedforward'),
+    Spec('ilc_settings', 'best', 'best | paper', one_of('best', 'paper'),
+         'paper: seed 000 Sec. VI as printed; best: simulated p_phi and a cubic landing plan'),
     Spec('learn', 'both', 'both | open | close', one_of('both', 'open', 'close'),
          'directions that learn (the other keeps the controller\'s own feedforward)'),
     Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),

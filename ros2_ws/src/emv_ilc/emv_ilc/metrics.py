@@ -39,7 +39,8 @@ def leave_time(truth, origin, t_from):
 
 
 def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_force_peak=0.0):
-    """Figures of one event as a dict keyed by :data:`METRIC_FIELDS`.
+    """Figures of one event as a dict keyed by :data:`METRIC_FIELDS`, plus
+    ``contact_time`` (impact time since the release).
 
     ``contacts``: ``(t, v, seat)`` impacts of the plant; the first one on the
     target seat after the release is the event's impact.
@@ -62,4 +63,5 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
         'peak_voltage': max((max(abs(r[S.i_u_l]), abs(r[S.i_u_u])) for r in rows), default=0.0),
         'coil_energy': energy,
         'gas_force_peak': gas_force_peak,
+        'contact_time': None if impact is None else impact[0] - t_release,
     }

@@ -31,7 +31,7 @@ class Supervisor:
         Samples from an event's last sample to the next release.
     learners : dict
         ``{-1: learner or None, +1: learner or None}``; a learner has
-        ``feedforward() -> (u_pre, y_r)`` and ``update(header, rows, contact_velocity)``.
+        ``feedforward() -> (u_pre, y_r)`` and ``update(header, rows, metrics) -> info``.
     """
 
     def __init__(self, cycles, first_event, dwell_samples, sample_time, supply_voltage,
@@ -101,7 +101,7 @@ class Supervisor:
                           self.gas_force_peak(cycle))
         learner = self.learners.get(event)
         if learner is not None:
-            m['ilc'] = learner.update(header, rows, m['contact_velocity'])
+            m['ilc'] = learner.update(header, rows, m)
         self.results.append(m)
         self._advance(event)
         return m

@@ -1,0 +1,102 @@
+"""One ILC learner per valve direction, built for the active inner loop.
+
+Bridges the supervisor (event records in wire coordinates) and
+:class:`emv_ilc.learning.ILCLearner` (opening-direction coordinates): a
+closing event is mirrored (y -> -y) on the way in and its reference on the
+way out, exactly as :class:`emv_controller.base.Mirrored` does for the cores.
+
+Two settings:
+
+* ``paper``: seed 000 Sec. VI as printed: Eq. (9) desired trajectory, the
+  linear flux response p_phi, T_r = (L_f + dL_f / 2) / R (hoffmann models).
+* ``best`` (default): p_phi "determined by simulation" (Eq. (21)) at the
+  first cycle's operating point on the nonlinear model, and a cubic landing
+  plan at -0.03 m/s (:class:`emv_ilc.learning.HermitePlanner`) instead of
+  Eq. (9), which from Y_fb = -3.70 mm cannot land in 4 ms below 0.057 m/s.
+"""
+
+import copy
+import math
+
+from emv_controller.base import Feedforward
+from emv_controller.closed_loop import simulate_event
+from emv_controller.registry import make_controller
+from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner
+from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_constant,
+                            simulated_flux_response)
+from emv_plant.contract import EVENT_RECORD
+from emv_plant.models import make_model
+
+__all__ = ['DirectionLearner', 'SETTINGS', 'make_learners']
+
+SETTINGS = ('best', 'paper')
+H, S = EVENT_RECORD.header, EVENT_RECORD.samples
+# lifted window: N samples from the switch, M - N preset samples before it
+N_OUT, N_IN = 20, 50
+
+
+class DirectionLearner:
+    """The supervisor's learner for one direction (``event`` -1 open, +1 close)."""
+
+    def __init__(self, learner, event, sample_time):
+        self.learner = learner
+        self.mirror = -event            # wire -> opening coordinates
+        self.sample_time = sample_time
+
+    def feedforward(self):
+        """``(u_pre, y_r)`` in wire coordinates for the next event."""
+        u_pre, y_r = self.learner.feedforward()
+        return list(u_pre), [self.mirror * y for y in y_r]
+
+    def update(self, header, rows, metrics):
+        """Learn from one event record and its metrics; return the learner's info."""
+        m, k_fb = self.mirror, int(header[H.i_switch_index])
+        after = rows[k_fb:] if k_fb >= 0 else []
+        v_c, t_c = metrics['contact_velocity'], metrics.get('contact_time')
+        k_c = None if t_c is None else math.ceil(t_c / self.sample_time - 1e-9)
+        cycle = CycleData([m * r[S.i_y] for r in after], k_fb if k_fb >= 0 else None,
+                          m * header[H.i_y_fb], m * header[H.i_v_fb],
+                          None if v_c is None else m * v_c, bool(metrics['landed']),
+                          [m * r[S.i_y_r] for r in after], k_c)
+        _, info = self.learner.update(cycle)
+        return {k: v for k, v in info.items() if isinstance(v, (int, float, str, bool))}
+
+
+def _learner(core, model, sample_time, supply, settings):
+    try:
+        closed = core.closed_loop()
+    except AttributeError:
+        raise ValueError(f"controller '{core.name}' has no linear closed loop for the ILC; "
+                         'run it with ilc:=false') from None
+    if settings == 'paper':
+        tau, gain = paper_time_constant(model), 1.0
+        return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
+                          u_eq=core.u_eq, supply=supply, flux_gain=gain)
+    if model.name.startswith('hoffmann'):
+        tau, gain = paper_time_constant(model), 1.0
+    else:
+        tau, gain = averaged_time_constant(model)
+
+    def run(u_pre, y_r):
+        r = simulate_event(core, model, sample_time=sample_time,
+                           feedforward=Feedforward(u_pre, y_r), samples=90)
+        k = core.switch_index
+        k_c = None if r.contact is None else math.ceil(r.contact.t / sample_time - 1e-9)
+        return [row['y'] for row in r.trace[k:]], k, k_c
+    p_phi = simulated_flux_response(run, flux_impulse(tau, sample_time, N_IN - N_OUT, gain),
+                                    N_OUT, model.y_seat, [core.u_eq])
+    return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
+                      u_eq=core.u_eq, supply=supply, flux_gain=gain,
+                      planner=HermitePlanner(model.y_seat), p_phi=p_phi)
+
+
+def make_learners(params, supply):
+    """``{-1: DirectionLearner or None, +1: ...}`` from the supervisor's parameters."""
+    model = make_model(params['model'])
+    core = make_controller(params['controller'], model, params['sample_time'], supply)
+    learner = _learner(core, model, params['sample_time'], supply, params['ilc_settings'])
+    out = {}
+    for event, name in ((-1, 'open'), (1, 'close')):
+        if params['learn'] in ('both', name):   # directions mirror: one design, two copies
+            out[event] = DirectionLearner(copy.deepcopy(learner), event, params['sample_time'])
+    return out
