@@ -28,8 +28,8 @@ __all__ = ['LQRObserverController', 'desired_trajectory']
 # samples the estimate must stay within 10 um of the seat to count as landed
 _LANDED_SAMPLES = 3
 _LANDED_GAP = 1.0e-5
-# estimated gap (m) beyond which a 'landed' armature is caught again by the feedback
-_RECATCH_GAP = 5.0e-5
+# samples after the planned landing at which the event counts as landed anyway
+_LANDED_MARGIN = 10
 
 
 def desired_trajectory(y_fb, v_fb, y_seat, t, beyond=0.0):
@@ -70,13 +70,16 @@ class LQRObserverController(EventController):
     beyond : float
         The default desired trajectory (Eq. (9)) aims this far past the seat
         (m), so that tracking it lands; the paper counts contact at a 10 um gap.
+    recatch_gap : float
+        A landed armature whose estimate moves this far off the seat (m) is
+        caught again by the feedback; raise it above the position noise.
     """
 
     name = 'lqr'
     reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
-                 observer_factor=4.0, u_pre=None, beyond=10.0e-6):
+                 observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5):
         super().__init__(model, sample_time, supply_voltage)
         lin = linearise_at_contact(model)
         self.lin = lin
@@ -103,6 +106,7 @@ class LQRObserverController(EventController):
         self._kdy = sum(kvec[i] * self._dd[i][1] for i in range(3))
         self._kc = tuple(sum(kvec[i] * self._cd[i][j] for i in range(3)) for j in range(3))
         self.beyond = float(beyond)
+        self.recatch_gap = float(recatch_gap)
         self.u_eq = lin.u0
         self.u_pre_default = lin.u0 if u_pre is None else float(u_pre)
         self.u_hold = hold_voltage(model)
@@ -120,6 +124,7 @@ class LQRObserverController(EventController):
         self._z = self._state_from_estimate(x0)
         self._near = 0
         self._holding = False
+        self._planned_landing = 0
         self.signals = {}
 
     def _state_from_estimate(self, x):
@@ -185,9 +190,15 @@ class LQRObserverController(EventController):
         gap = y_hat + self.model.y_seat
         if self.phase == 'feedback':
             self._near = self._near + 1 if gap < _LANDED_GAP else 0
-            if self._near >= _LANDED_SAMPLES:
+            # with a noisy sensor the estimate never rests within 10 um: then the
+            # plan's own landing time (plus a margin) says landed
+            planned = y_d <= -self.model.y_seat and \
+                s.k - self.switch_index >= self._planned_landing + _LANDED_MARGIN
+            if self._near >= _LANDED_SAMPLES or planned:
                 self.phase = 'landed'
-        elif self.phase == 'landed' and gap > _RECATCH_GAP:
+        if self.phase == 'feedback' and y_d > -self.model.y_seat:
+            self._planned_landing = s.k - self.switch_index + 1
+        elif self.phase == 'landed' and gap > self.recatch_gap:
             # it turned back before the seat held it: catch it again
             self.phase, self._holding, self._near = 'feedback', False, 0
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,

@@ -99,8 +99,9 @@ class ValveEventRunner:
         return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold)
 
     def abort(self):
-        """End a running event as a miss (e.g. measurements stopped); its record or None."""
-        return self._finish(landed=False) if self.busy else None
+        """End a running event as a miss because measurements stopped: the seat is
+        unknown, nothing is held.  Its record, or None outside an event."""
+        return self._finish(landed=False, seat=0) if self.busy else None
 
     def step(self, n, t, y, i_l, i_u, phi_l, phi_u):
         """Voltages ``(u_l, u_u)`` for wire sample ``n``, and the finished record or None."""
@@ -121,18 +122,17 @@ class ValveEventRunner:
             self._landed_at = k
         done_landed = self._landed_at is not None and k - self._landed_at >= self.post_samples
         if done_landed or k + 1 >= self.max_samples:
-            return (u_l, u_u), self._finish(landed=self._landed_at is not None)
+            # a miss still holds the target seat: the armature most likely got there
+            return (u_l, u_u), self._finish(self._landed_at is not None, rec.event)
         return (u_l, u_u), None
 
-    def _finish(self, landed):
+    def _finish(self, landed, seat):
         rec, core = self.record, self.core
         rec.landed = landed
         if core.switch_index is not None:
             rec.switch_index = core.switch_index
             rec.y_fb = -rec.event * core.y_fb
             rec.v_fb = -rec.event * core.v_fb
-        # a landed event holds its new seat; after a miss the armature's seat is
-        # unknown, so nothing is held until the next event
-        self.seat = rec.event if landed else 0
+        self.seat = seat
         self.record = None
         return rec
