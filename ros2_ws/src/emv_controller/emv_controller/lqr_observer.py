@@ -108,7 +108,7 @@ class LQRObserverController(EventController):
         self.beyond = float(beyond)
         self.recatch_gap = float(recatch_gap)
         self.u_eq = lin.u0
-        self.u_pre_default = lin.u0 if u_pre is None else float(u_pre)
+        self.preset_voltage = lin.u0 if u_pre is None else float(u_pre)
         self.u_hold = hold_voltage(model)
         self.i_eq = lin.u0 / model.coil_resistance()
         self.start()
@@ -135,7 +135,7 @@ class LQRObserverController(EventController):
         ff = self.feedforward
         if ff is not None and len(ff.u_pre):
             return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
-        return self.u_pre_default
+        return self.preset_voltage
 
     def _reference(self, j):
         ff = self.feedforward

@@ -63,6 +63,8 @@ class DirectionLearner:
 
 
 def _learner(core, model, sample_time, supply, settings):
+    # learning starts from the inner loop's own preset (seed 000: U^0)
+    u_pre = float(getattr(core, 'preset_voltage', core.u_eq))
     try:
         closed = core.closed_loop()
     except AttributeError:
@@ -71,7 +73,7 @@ def _learner(core, model, sample_time, supply, settings):
     if settings == 'paper':
         tau, gain = paper_time_constant(model), 1.0
         return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
-                          u_eq=core.u_eq, supply=supply, flux_gain=gain)
+                          u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre)
     if model.name.startswith('hoffmann'):
         tau, gain = paper_time_constant(model), 1.0
     else:
@@ -84,9 +86,9 @@ def _learner(core, model, sample_time, supply, settings):
         k_c = None if r.contact is None else math.ceil(r.contact.t / sample_time - 1e-9)
         return [row['y'] for row in r.trace[k:]], k, k_c
     p_phi = simulated_flux_response(run, flux_impulse(tau, sample_time, N_IN - N_OUT, gain),
-                                    N_OUT, model.y_seat, [core.u_eq])
+                                    N_OUT, model.y_seat, [u_pre])
     return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
-                      u_eq=core.u_eq, supply=supply, flux_gain=gain,
+                      u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre,
                       planner=HermitePlanner(model.y_seat), p_phi=p_phi)
 
 
