@@ -111,10 +111,10 @@ while :; do
     fi
   done
   [ $status -eq 0 ] && [ $interrupted -eq 0 ] || break
-  lines=$(grep -c '\] cycle ' "$out/logs/supervisor.log" 2>/dev/null || true)
+  lines=$(grep -c ': cycle ' "$out/logs/supervisor.log" 2>/dev/null || true)
   if [ "${lines:-0}" -gt "$shown" ]; then
-    grep '\] cycle ' "$out/logs/supervisor.log" | sed -n "$((shown + 1)),${lines}p" \
-      | sed 's/.*\] cycle /  cycle /'
+    grep ': cycle ' "$out/logs/supervisor.log" | sed -n "$((shown + 1)),${lines}p" \
+      | sed 's/.*: cycle /  cycle /'
     shown=$lines
   fi
   sleep 0.2

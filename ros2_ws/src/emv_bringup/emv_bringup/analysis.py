@@ -50,8 +50,10 @@ def load(bag):
                 live.append(dict(zip(METRIC_FIELDS, (float(x) for x in msg.data))))
     truth.sort()
     contacts.sort()
-    ts = [t for t, *_ in truth[:2]]
-    sample_time = ts[1] - ts[0] if len(ts) == 2 else 1e-4
+    # from an event record: the plant re-publishes sample 0 during discovery
+    rows = next((rows for _, rows in records if len(rows) > 1), None)
+    t = EVENT_RECORD.samples.i_t
+    sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
     return Run(records, contacts, truth, live, sample_time, counts)
 
 
