@@ -7,6 +7,9 @@
   <maintainer email="dev@emv-bench.local">EMV testbench developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>emv_plant</exec_depend>
   <exec_depend>emv_controller</exec_depend>
   <exec_depend>emv_ilc</exec_depend>

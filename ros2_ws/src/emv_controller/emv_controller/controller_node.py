@@ -50,8 +50,8 @@ PARAMETERS = (
          lambda x: type(x) is int and 0 <= x <= 10000,
          'samples recorded after landing before the event ends'),
     Spec('wait_for_supervisor', False, 'true | false', one_of(True, False),
-         'answer no measurement before the first valve command (so a supervised run '
-         'releases at the sample it commands, e.g. t = 0)'),
+         'between events answer no measurement until the next valve command (so a '
+         'supervised lock-step run releases at the samples it commands, e.g. t = 0)'),
     Spec('measurement_timeout', 0.5, '(0, 60] s (wall clock)', finite(0.0, 60.0, lo_open=True),
          'no measurement for this long: abort an event, coils safe (only a holding coil on)'),
 )
@@ -79,6 +79,7 @@ class ControllerNode(Node):
         self._last_n = -1
         self._last_cmd = None
         self._pending = None      # (cycle, event, n_start) of a commanded event
+        self._withheld = None     # measurement not answered while waiting for a command
         self._auto_left = p['auto_cycles']
         self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
         self._cmd_msg = VOLTAGE_COMMAND.message()
@@ -117,8 +118,11 @@ class ControllerNode(Node):
         if n < self._last_n:
             return self._reject('stale', f'measurement {n} after {self._last_n}')
         if self.params['wait_for_supervisor'] and self._pending is None and \
-                not self.runner.busy and self.events == 0:
-            return                      # the plant re-publishes until we answer
+                not self.runner.busy:
+            # between events the lock-step plant waits for the supervisor's next
+            # command, so its release sample is the same on any machine
+            self._withheld = msg
+            return
         self._last_n = n
         self._start_pending(int(n))
         try:
@@ -187,6 +191,9 @@ class ControllerNode(Node):
                                 f"{'in an event' if self.runner.busy else 'pending/holding'}"
                                 f' (seat {self.runner.seat})')
         self._pending = (int(cycle), int(event), int(n_start))
+        if self._withheld is not None:
+            msg, self._withheld = self._withheld, None
+            self._on_measurement(msg)
 
     def _on_feedforward(self, msg):
         try:

@@ -17,7 +17,7 @@ __all__ = ['CLOCK', 'CYCLE_METRICS', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD', '
 
 #: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
 EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=100, durability=DurabilityPolicy.VOLATILE)
+                     depth=1000, durability=DurabilityPolicy.VOLATILE)
 
 CLOCK = '/clock'
 
