@@ -55,7 +55,7 @@ def test_case1_no_gas_no_noise(ros_context):
 
 @pytest.mark.parametrize('sign', [1.0, -1.0])
 @pytest.mark.xfail(strict=True, reason='+: opening events stay in late landings (7.5-8 ms) '
-                   'that the learner does not learn from, 42/80 soft; -: 20 misses, 30/80 soft')
+                   'that the learner does not learn from, 38/80 soft; -: misses and hard landings')
 def test_case2_gas_force_ramp(ros_context, sign):
     r = learn(ros_context, gas_step=2.0, gas_sign=sign)
     assert all(c['landed'] for c in r)
