@@ -87,7 +87,7 @@ trap on_signal INT TERM
 echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $ramp N/10 cycles" \
      "(sign $sign), noise $noise, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $out"
 start recorder emv_bringup recorder_node --ros-args -p "output:=$out/bag"
-sleep 1   # the recorder discovers the topics as they appear; give it a head start
+sleep 1 || true   # the recorder discovers the topics as they appear; give it a head start
 start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
 start controller emv_controller controller_node --ros-args --params-file "$config" \
   -p "controller:=$controller"
@@ -117,7 +117,7 @@ while :; do
       | sed 's/.*: cycle /  cycle /'
     shown=$lines
   fi
-  sleep 0.2
+  sleep 0.2 || true   # a Ctrl-C kills the sleep too; the trap decides
 done
 stop_all
 trap - INT TERM

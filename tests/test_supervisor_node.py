@@ -28,6 +28,9 @@ class StubController(Node):
         self.contact = self.create_publisher(Float64MultiArray, PLANT_CONTACT.topic, EMV_QOS)
         self.truth = self.create_publisher(Float64MultiArray, PLANT_TRUTH.topic, EMV_QOS)
         self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self.on_cmd, EMV_QOS)
+        # like a lock-step plant waiting for its first command: sample 0 again and again
+        self.create_timer(0.05, lambda: self.commands or self.truth.publish(
+            PLANT_TRUTH.pack((0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0))))
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic,
                                  lambda m: self.feedforwards.append(FEEDFORWARD.unpack(m)),
                                  EMV_QOS)

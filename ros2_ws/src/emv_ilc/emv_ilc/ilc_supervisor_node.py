@@ -181,6 +181,8 @@ class SupervisorNode(Node):
         for topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic):
             if self.count_publishers(topic) == 0:
                 return False
+        if not self.truth:
+            return False     # matched, but the data path is up only once sample 0 arrived
         recorder = self.params['wait_for_recorder']
         if recorder:
             for topic in _GRAPH_TOPICS:

@@ -1,0 +1,71 @@
+"""scripts/run_testbench.sh end to end: exit code, summary.json against the
+contract, the bag against summary.json, the plots; and an interrupted run."""
+
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from emv_bringup.analysis import load
+from emv_plant.contract import PLANT_CONTACT
+
+pytestmark = pytest.mark.slow
+SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'
+
+
+def env(domain):
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain))
+
+
+def test_short_run_writes_bag_summary_and_plots(tmp_path):
+    out = tmp_path / 'run'
+    r = subprocess.run(['bash', str(SCRIPT), '--cycles', '4', '--out', str(out)],
+                       env=env(221), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert 'cycle 4/4' in r.stdout                              # progress shown live
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['model'] == 'hoffmann2003' and summary['controller'] == 'lqr'
+    assert [c['cycle'] for c in summary['cycles']] == [0, 1, 2, 3]
+    assert [c['event'] for c in summary['cycles']] == ['open', 'close', 'open', 'close']
+    for c in summary['cycles']:
+        assert set(c) >= {'cycle', 'event', 'landed', 'contact_velocity', 'travel_time'}
+        assert c['landed'] and 0.0 < c['travel_time'] < 0.01
+    # the bag holds every topic, and its contacts are the summary's impacts
+    run = load(out / 'bag')
+    for topic in ('/clock', '/emv/measurement', '/emv/plant_truth', '/emv/plant_contact',
+                  '/emv/voltage_command', '/emv/event_record', '/emv/valve_command',
+                  '/emv/feedforward', '/emv/cycle_metrics'):
+        assert run.counts.get(topic, 0) > 0, topic
+    meta = (out / 'bag' / 'metadata.yaml').read_text()
+    assert 'version: 9' in meta and 'ros_distro: jazzy' in meta and 'mcap' in meta
+    impacts = {round(v, 12) for t, v, seat in run.contacts}
+    assert {round(c['contact_velocity'], 12) for c in summary['cycles']} <= impacts
+    assert len(run.live_metrics) == 4
+    for name in ('learning_curve.png', 'cycles.png', 'impact_histogram.png'):
+        assert (out / name).stat().st_size > 1000
+    assert PLANT_CONTACT.label == 't,v,seat'
+
+
+def test_sigint_midway_leaves_a_readable_bag(tmp_path):
+    out = tmp_path / 'run'
+    p = subprocess.Popen(['bash', str(SCRIPT), '--cycles', '400', '--out', str(out)],
+                         env=env(222), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         text=True, start_new_session=True)
+    deadline = time.monotonic() + 240
+    log = out / 'logs' / 'supervisor.log'
+    while time.monotonic() < deadline:
+        if log.exists() and 'cycle 3/400' in log.read_text():
+            break
+        time.sleep(0.2)
+    os.killpg(p.pid, signal.SIGINT)
+    text, _ = p.communicate(timeout=120)
+    assert p.returncode == 130, text
+    assert (out / 'bag' / 'metadata.yaml').exists(), text
+    run = load(out / 'bag')
+    assert run.counts['/emv/plant_truth'] > 100
+    assert len(run.records) >= 3
+    assert json.loads((out / 'summary.json').read_text())['cycles']
