@@ -94,3 +94,30 @@ def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
     assert lis.records[0][0][6] == 0.0                        # recorded as a miss
     assert cmds[-1] == (5.0, 0.0, 0.0)                        # seat unknown: both coils off
     assert not ctrl.runner.busy
+
+
+_HELD = pytest.mark.xfail(strict=True, reason='the second event starts from a held seat '
+                          '(the bench\'s normal start) and misses: this core\'s release / '
+                          'open-loop phase is tuned for a release at zero flux')
+
+
+@pytest.mark.parametrize('controller, model', [
+    ('lqr', 'hoffmann2003'), ('posflux', 'peterson2006'),
+    pytest.param('clf', 'peterson2006', marks=_HELD), ('flatness', 'chung2007'),
+    pytest.param('pi', 'chung2007', marks=_HELD)])
+def test_every_controller_lands_through_the_nodes(ros_context, controller, model):
+    """Each controller on its paper's model: an opening released at t = 0 and a
+    closing from the held open seat, both landed."""
+    plant = PlantNode(context=ros_context, parameter_overrides=[Parameter('model', value=model)])
+    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('controller', value=controller), Parameter('model', value=model),
+        Parameter('auto_cycles', value=2), Parameter('auto_interval', value=0.005)])
+    lis = Listener(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (plant, ctrl, lis):
+        ex.add_node(n)
+    spin_until(ex, lambda: len(lis.records) == 2, timeout=120)
+    assert [h[6] for h, _ in lis.records] == [1.0, 1.0]          # both landed
+    seats = [seat for _, _, seat in lis.contacts]
+    assert -1.0 in seats and 1.0 in seats                        # opening and closing
+    assert max(abs(v) for _, v, _ in lis.contacts) < 3.0
