@@ -2,63 +2,74 @@
 
 Run ``benchmarks/run_plant.sh [--json PATH] [options]`` (it sets up and sources
 the environment first), or ``python benchmarks/plant_loop.py`` in a shell that
-sourced ``scripts/env.sh``.  About 40 s on a 2-core machine with the defaults.
+sourced ``scripts/env.sh``.  About a minute on a 2-core machine with the
+defaults; ``--help`` lists the knobs.  Exit code 1 if a check below fails.
 
-1. In process, no ROS (the reference, i.e. the ceiling).  For each model of
+1. In process, no ROS (the reference: the ceiling).  For each model of
    ``emv_plant.models.MODELS``: a full valve event in free flight, i.e. a new
    ``Simulator(model, 1e-4)`` (armature on the upper seat, no holding flux),
    then ``event`` samples (400) with a constant lower-coil voltage ``u_l``
-   (table ``LANDING_U_L``) and ``u_u`` = 0; repeated up to ``samples``
-   (20,000) samples.  Timed twice: ``Simulator.step`` alone (samples/s) and
-   ``step`` + ``Sensors(model).read(sim.state)`` (microseconds per sample,
-   which is the plant's per-sample work in plant_node).  Each figure is the
-   median of ``repeats`` runs.  Every event must record an impact on the
-   lower seat; the table says how many did.
+   (``LANDING_U_L``) and ``u_u`` = 0; events repeated up to ``samples``
+   (20,000) samples.  Timed twice: ``Simulator.step`` alone (samples/s, us
+   per sample) and ``step`` + ``Sensors(model).read(sim.state)`` (us per
+   sample: the simulation work plant_node does per sample).  Each figure is
+   the best of ``repeats`` runs (a ceiling; interference only slows a run
+   down).  An untimed check asserts that the event lands on the lower seat.
 
-   A second reference matches the ROS run's workload exactly, without ROS:
-   ``emv_plant.plant.Plant`` for hoffmann2003 with default parameters, u_l =
-   u_u = 0 from the start, and per sample ``Plant.command`` +
-   ``Plant.measurement`` + ``Simulator.truth`` (what plant_node computes per
-   sample before packing messages).
+   A second reference matches the ROS run's workload without ROS:
+   ``emv_plant.plant.Plant`` for hoffmann2003 with plant_node's default
+   parameters, u_l = u_u = 0 from the start, and per sample
+   ``Plant.command`` + ``Plant.measurement`` + ``Simulator.truth`` (all that
+   plant_node computes per sample besides filling and publishing messages).
 
 2. Lock-step through ROS: ``plant_node`` (model hoffmann2003) and
    ``open_loop_node`` (u_l = 0, samples = N, answers measurement n with
-   command n) as two subprocesses, on a private random ROS_DOMAIN_ID in
-   100..200 with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.  With u_l = 0 the
-   armature oscillates freely about mid-stroke and never touches a seat.
+   command n, exits after N) as two subprocesses, on a private random
+   ROS_DOMAIN_ID in 100..200 with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST.
+   With u_l = 0 the armature oscillates freely about mid-stroke and never
+   touches a seat.  ``ros_runs`` (3) runs with fresh processes; the median
+   is reported, with every run's figure.
 
-   Method: this process takes short probes of /emv/plant_truth, a topic the
-   plant publishes once per sample anyway.  A probe creates a BEST_EFFORT,
-   depth-1 subscription, takes the first message with n >= the probe's
-   threshold, and destroys the subscription again; so between probes the
-   two nodes run exactly as in a real bench, with no third reader and no
-   third busy process on the two cores.  Each probe keeps the sample index
-   n and the message's *source timestamp* (stamped by the plant's
-   middleware at publication), so the probe's own wake-up latency does not
-   enter.  The first probe waits for n >= ``warmup`` (1,000), i.e. after
-   discovery and start-up; further probes follow about every
-   ``probe_interval`` seconds while the run has enough samples left.
-   rate = (n_last - n_first) / (ts_last - ts_first); the spread is the
-   lowest and highest rate between consecutive probes.  Start-up, discovery
-   and shutdown of the nodes are outside the window by construction.
+   Rate method: this process takes short probes of /emv/plant_truth, a
+   topic the plant publishes once per sample anyway.  A probe creates a
+   BEST_EFFORT, depth-1 subscription, takes the first message with n >= a
+   threshold and destroys the subscription again; so between probes the two
+   nodes run exactly as on a bench, with no third reader and no third busy
+   process on the two cores.  A probe keeps the sample index n and the
+   message's *source timestamp* (stamped by the plant's middleware when it
+   publishes), so the probe's own wake-up latency does not enter.  The first
+   probe waits for n >= ``warmup`` (1,000), i.e. after discovery and start-up;
+   further probes follow about every ``probe_interval`` (1 s) while enough
+   samples are left.  rate = (n_last - n_first) / (ts_last - ts_first), so
+   start-up, discovery and shutdown are outside the window by construction;
+   the table also gives the lowest and highest rate between consecutive
+   probes, and the CPU time per sample that each node's process used over
+   the window (``/proc/PID/stat``, all threads).
 
-   Loop period percentiles (optional, ``--no-period`` skips them): after the
-   rate window one persistent BEST_EFFORT subscription takes
-   ``period_samples`` consecutive truth messages; p50/p99 of the differences
-   of source timestamps of consecutive samples n, n + 1 are the plant's
-   per-sample period (one full round trip plant -> controller -> plant plus
-   one integration).  A third reader on the loop's topic is there during
-   this window only, so these are slightly perturbed; the rate above is not.
+   Loop period percentiles (``--no-period`` skips them): after the rate
+   window one probe subscription (BEST_EFFORT, deep queue) stays for about
+   ``period_samples`` (2,000) samples *without being spun*, so the
+   middleware queues the messages and no Python runs in this process; then
+   the queue is drained.  p50/p99/max of the source-timestamp differences of
+   consecutive samples n, n + 1 are the plant's per-sample period: one round
+   trip plant -> controller -> plant plus one integration.  A third reader
+   exists during this window only (the middleware delivers to it), so the
+   percentiles are slightly perturbed; the rate above is not.
 
-   The ratio printed is ROS loop rate / no-ROS rate of hoffmann2003 (free
-   flight event, ``Simulator.step``), and also against the matched no-ROS
-   workload.  The plant's own status line at shutdown (samples, rejected
-   commands) is checked.
+3. The table gives each ROS figure beside its no-ROS reference from the same
+   run; ratio = ROS loop rate / no-ROS rate of hoffmann2003 (free-flight
+   event, ``Simulator.step``), and also against the matched plant_node work.
+   ``--json PATH`` writes all figures (per run too).  The plant's shutdown
+   status line (samples integrated, rejected commands) is checked.  The
+   share of the machine's CPU that *other* processes used during the
+   in-process part and during the rate windows (``/proc/stat`` minus this
+   process and its two nodes) is printed; above 5 % a warning says the
+   figures are low and noisy (the two nodes keep both cores nearly busy).
 
-Subprocesses get SIGINT and are waited for, also on error or Ctrl-C; on
-Linux they also get SIGINT should this process die (PR_SET_PDEATHSIG).
-``measure_lockstep`` is importable with another ``plant_cmd`` (e.g. a plant
-spun by another executor).
+Subprocesses get SIGINT and are waited for, also on error, Ctrl-C or
+SIGTERM; on Linux they also get SIGINT should this process die
+(PR_SET_PDEATHSIG).  ``measure_lockstep`` can be imported and given another
+``plant_cmd`` (e.g. a plant spun by another executor).
 """
 
 import argparse
@@ -149,8 +160,8 @@ def bench_models(samples, event, repeats):
             t_step.append(s)
             s, _ = _event_loop(model, u_l, samples, event, sensors)
             t_read.append(s)
-        step_s = statistics.median(t_step)
-        read_s = statistics.median(t_read)
+        step_s = min(t_step)
+        read_s = min(t_read)
         out[name] = {
             'u_l_V': u_l, 'samples': samples, 'event_samples': event, 'repeats': repeats,
             'lands_on_lower_seat': _lands(model, u_l, event),
@@ -179,25 +190,28 @@ def bench_plant_work(samples, repeats):
             measurement()
             truth()
         times.append(time.perf_counter() - t0)
-    s = statistics.median(times)
+    s = min(times)
     return {'model': ROS_MODEL, 'u_l_V': 0.0, 'samples': samples, 'repeats': repeats,
             'samples_per_s': samples / s, 'us_per_sample': 1e6 * s / samples}
 
 
 # -- 2. lock-step through ROS --------------------------------------------------
 
+try:   # loaded here, not in the forked child (no dlopen between fork and exec)
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith('linux') else None
+except (OSError, AttributeError):
+    _PRCTL = None
+
+
 def _pdeathsig():
-    """In the child: get SIGINT if the benchmark process dies (Linux only)."""
-    try:
-        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGINT)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+    """In the child: get SIGINT if the benchmark process dies (PR_SET_PDEATHSIG)."""
+    _PRCTL(1, signal.SIGINT)
 
 
 def _start(cmd, env, log):
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=log,
                             stderr=subprocess.STDOUT,
-                            preexec_fn=_pdeathsig if sys.platform.startswith('linux') else None)
+                            preexec_fn=_pdeathsig if _PRCTL is not None else None)
 
 
 def _stop(proc, timeout=10.0):
@@ -242,6 +256,46 @@ def _percentile(sorted_xs, q):
     return sorted_xs[i]
 
 
+def _cpu_s(pid):
+    """User + system CPU time (s) of process ``pid`` so far (Linux), or NaN."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return math.nan
+
+
+def _machine_busy_s():
+    """CPU seconds all processes of the machine used so far (/proc/stat), or NaN."""
+    try:
+        with open('/proc/stat') as f:
+            ticks = [int(x) for x in f.readline().split()[1:8]]
+    except (OSError, ValueError):
+        return math.nan
+    user, nice, system, _idle, _iowait, irq, softirq = ticks
+    return (user + nice + system + irq + softirq) / os.sysconf('SC_CLK_TCK')
+
+
+class _OtherLoad:
+    """Share of the machine's CPU that processes other than ours used meanwhile."""
+
+    def __init__(self, pids=()):
+        self.pids = list(pids)
+        self._t = time.monotonic()
+        self._busy = _machine_busy_s()
+        self._ours = self._ours_s()
+
+    def _ours_s(self):
+        return time.process_time() + sum(_cpu_s(pid) for pid in self.pids)
+
+    def share(self):
+        """Other processes' CPU / (wall time x CPUs) since construction, 0..1."""
+        wall = time.monotonic() - self._t
+        other = (_machine_busy_s() - self._busy) - (self._ours_s() - self._ours)
+        return max(0.0, other / (wall * (os.cpu_count() or 1))) if wall > 0 else math.nan
+
+
 class _Probe:
     """Short-lived subscriptions to /emv/plant_truth in this process."""
 
@@ -270,9 +324,13 @@ class _Probe:
             if proc.poll() is not None:
                 raise RuntimeError(f'{name} exited early with code {proc.returncode}')
 
-    def collect(self, min_n, count, timeout, depth=1, stop_n=math.inf):
-        """Messages ``(n, source_ts_s)`` with n >= min_n: ``count`` of them, or
-        up to n >= stop_n, whichever first."""
+    def collect(self, min_n, timeout, hold_s=0.0, depth=1):
+        """Subscribe until a message with n >= min_n comes; return ``[(n, source_ts_s)]``.
+
+        With ``hold_s`` > 0 the subscription then stays for ``hold_s`` s
+        *without spinning* (the middleware queues up to ``depth`` messages,
+        no Python runs here), and all queued messages are returned.
+        """
         got = []
 
         def on_truth(msg, info):
@@ -284,13 +342,24 @@ class _Probe:
                                             self.qos(depth))
         try:
             deadline = time.monotonic() + timeout
-            while len(got) < count and not (got and got[-1][0] >= stop_n):
+            while not got:
                 self.executor.spin_once(timeout_sec=0.05)
-                if time.monotonic() > deadline:
-                    self._check_alive()
-                    raise TimeoutError(f'no {self.topic} sample n >= {min_n} within {timeout} s')
                 if not got:
                     self._check_alive()
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(f'no {self.topic} sample n >= {min_n} '
+                                           f'within {timeout} s')
+            if hold_s > 0.0:
+                time.sleep(hold_s)
+                # drain what was queued during the hold; stop at the first message
+                # published after it (source timestamps are system time)
+                hold_end = time.time()
+                idle = 0
+                while idle < 3 and got[-1][1] < hold_end:
+                    before = len(got)
+                    self.executor.spin_once(timeout_sec=0.01)
+                    idle = idle + 1 if len(got) == before else 0
+                got = [m for m in got if m[1] < hold_end]
         finally:
             self.node.destroy_subscription(sub)
         return got
@@ -303,9 +372,55 @@ class _Probe:
             self._rclpy.try_shutdown(context=self.context)
 
 
+def _lockstep_window(probe, procs, samples, warmup, probe_interval, period_samples, deadline):
+    """The probes of one run (see the module docstring); returns the figures."""
+    margin = max(500, samples // 20)
+    out = {}
+    points = probe.collect(warmup, max(1.0, deadline - time.monotonic()))[:1]
+    cpu0 = {name: _cpu_s(p.pid) for name, p in procs.items()}
+    other = _OtherLoad([p.pid for p in procs.values()])
+    # probes about every probe_interval s while the run has samples left
+    # (the first gap is short, to estimate the rate)
+    interval, rate = min(0.5, probe_interval), None
+    reserve = margin + (int(1.5 * period_samples) if period_samples else 0)
+    while True:
+        if rate is not None:
+            interval = min(probe_interval, 0.8 * (samples - reserve - points[-1][0]) / rate)
+            if interval < 0.2:
+                break
+        time.sleep(interval)
+        if time.monotonic() > deadline:
+            raise TimeoutError('lock-step run exceeded its time limit')
+        points.append(probe.collect(points[-1][0] + 1, 30.0)[0])
+        (n0, t0), (n1, t1) = points[-2], points[-1]
+        rate = (n1 - n0) / (t1 - t0)
+    cpu1 = {name: _cpu_s(p.pid) for name, p in procs.items()}
+    out['other_cpu_share'] = other.share()
+    (n0, t0), (n1, t1) = points[0], points[-1]
+    rates = [(b[0] - a[0]) / (b[1] - a[1]) for a, b in zip(points, points[1:])]
+    out.update({
+        'samples_per_s': (n1 - n0) / (t1 - t0), 'us_per_sample': 1e6 * (t1 - t0) / (n1 - n0),
+        'window_first_n': int(n0), 'window_samples': int(n1 - n0), 'window_s': t1 - t0,
+        'probes': len(points), 'interval_rate_min': min(rates), 'interval_rate_max': max(rates),
+        # CPU time per sample over the window, both nodes, all threads
+        'cpu_us_per_sample': {name: 1e6 * (cpu1[name] - cpu0[name]) / (n1 - n0)
+                              for name in procs}})
+    if period_samples:
+        msgs = probe.collect(n1 + 1, 30.0, hold_s=period_samples / out['samples_per_s'],
+                             depth=2 * period_samples)
+        periods = sorted(tb - ta for (na, ta), (nb, tb) in zip(msgs, msgs[1:]) if nb == na + 1)
+        out.update({
+            'period_messages': len(msgs), 'period_pairs': len(periods),
+            'period_mean_us': 1e6 * statistics.fmean(periods) if periods else math.nan,
+            'period_p50_us': 1e6 * _percentile(periods, 50),
+            'period_p99_us': 1e6 * _percentile(periods, 99),
+            'period_max_us': 1e6 * periods[-1] if periods else math.nan})
+    return out
+
+
 def measure_lockstep(samples=20000, warmup=1000, probe_interval=1.0, period_samples=2000,
                      plant_cmd=None, domain_id=None, timeout=120.0):
-    """Lock-step rate of plant_node + open_loop_node (see the module docstring)."""
+    """Lock-step rate of plant_node + open_loop_node, one run (see the module docstring)."""
     domain_id = domain_id if domain_id is not None else random.randint(100, 200)
     if plant_cmd is None:
         plant_cmd = [PLANT_NODE, '--ros-args', '-p', f'model:={ROS_MODEL}']
@@ -313,65 +428,44 @@ def measure_lockstep(samples=20000, warmup=1000, probe_interval=1.0, period_samp
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'   # this process's probes
-    margin = max(500, samples // 20)
     plant = loop = probe = None
     plant_log = tempfile.TemporaryFile()
     loop_log = tempfile.TemporaryFile()
     result = {'samples': samples, 'model': ROS_MODEL, 'u_l_V': 0.0, 'domain_id': domain_id,
-              'plant_cmd': plant_cmd, 'method': 'source timestamps of /emv/plant_truth probes'}
+              'plant_cmd': plant_cmd}
+    loop_rc = plant_rc = None
+    failed = True
     try:
+        # both nodes before this process's middleware threads exist (fork + threads)
         plant = _start(plant_cmd, env, plant_log)
-        probe = _Probe(domain_id, {'plant_node': plant})
         t_spawn = time.monotonic()
         loop = _start(loop_cmd, env, loop_log)
-        probe.procs['open_loop_node'] = loop
+        procs = {'plant_node': plant, 'open_loop_node': loop}
+        probe = _Probe(domain_id, procs)
         deadline = t_spawn + timeout
-        points = [probe.collect(warmup, 1, timeout)[0]]
-        result['first_probe_after_s'] = time.monotonic() - t_spawn
-        # probes about every probe_interval s while the run has samples left
-        # (the first gap is short, to estimate the rate)
-        interval = min(0.5, probe_interval)
-        rate = None
-        while True:
-            if rate is not None:
-                left = samples - margin - (period_samples if period_samples else 0) - points[-1][0]
-                interval = min(probe_interval, 0.8 * left / rate)
-                if interval < 0.2:
-                    break
-            time.sleep(interval)
-            if time.monotonic() > deadline:
-                raise TimeoutError('lock-step run exceeded its time limit')
-            points.append(probe.collect(points[-1][0] + 1, 1, 30.0)[0])
-            (n0, t0), (n1, t1) = points[-2], points[-1]
-            rate = (n1 - n0) / (t1 - t0)
-        (n0, t0), (n1, t1) = points[0], points[-1]
-        rates = [(b[0] - a[0]) / (b[1] - a[1]) for a, b in zip(points, points[1:])]
-        result.update({
-            'samples_per_s': (n1 - n0) / (t1 - t0), 'us_per_sample': 1e6 * (t1 - t0) / (n1 - n0),
-            'window_samples': int(n1 - n0), 'window_s': t1 - t0, 'probes': len(points),
-            'interval_rate_min': min(rates), 'interval_rate_max': max(rates)})
-        if period_samples:
-            msgs = probe.collect(n1 + 1, period_samples, 60.0, depth=1000, stop_n=samples - 1)
-            periods = sorted(tb - ta for (na, ta), (nb, tb) in zip(msgs, msgs[1:]) if nb == na + 1)
-            result.update({
-                'period_messages': len(msgs), 'period_pairs': len(periods),
-                'period_p50_us': 1e6 * _percentile(periods, 50),
-                'period_p99_us': 1e6 * _percentile(periods, 99),
-                'period_max_us': 1e6 * periods[-1] if periods else math.nan})
+        result.update(_lockstep_window(probe, procs, samples, warmup, probe_interval,
+                                       period_samples, deadline))
         loop_rc = loop.wait(max(1.0, deadline - time.monotonic()))
         result['open_loop_wall_s'] = time.monotonic() - t_spawn
-        result['open_loop_rc'] = loop_rc
+        failed = False
     finally:
         # the probe first, then the controller, then the plant
-        if probe is not None:
-            probe.close()
-        loop_rc = _stop(loop)
-        plant_rc = _stop(plant)
+        try:
+            if probe is not None:
+                probe.close()
+        finally:
+            try:
+                loop_rc = _stop(loop)
+            finally:
+                plant_rc = _stop(plant)
         plant_text, loop_text = _read(plant_log), _read(loop_log)
         plant_log.close()
         loop_log.close()
+        if failed:
+            print(f'plant_loop: lock-step run failed; plant_node output:\n{plant_text[-2000:]}\n'
+                  f'open_loop_node output:\n{loop_text[-2000:]}', file=sys.stderr)
     status = _plant_status(plant_text)
-    result.update({'plant_rc': plant_rc, 'plant_status': status})
+    result.update({'open_loop_rc': loop_rc, 'plant_rc': plant_rc, 'plant_status': status})
     problems = []
     if loop_rc != 0:
         problems.append(f'open_loop_node exited with {loop_rc}: {loop_text[-500:]}')
@@ -385,6 +479,29 @@ def measure_lockstep(samples=20000, warmup=1000, probe_interval=1.0, period_samp
     return result
 
 
+def measure_lockstep_runs(runs, **kwargs):
+    """``runs`` fresh lock-step runs; the median rate and every run."""
+    each = [measure_lockstep(**kwargs) for _ in range(runs)]
+    rates = [r['samples_per_s'] for r in each]
+    out = {'runs': each, 'samples': each[0]['samples'], 'model': ROS_MODEL, 'u_l_V': 0.0,
+           'samples_per_s': statistics.median(rates),
+           'us_per_sample': 1e6 / statistics.median(rates),
+           'run_rate_min': min(rates), 'run_rate_max': max(rates),
+           'interval_rate_min': min(r['interval_rate_min'] for r in each),
+           'interval_rate_max': max(r['interval_rate_max'] for r in each),
+           'problems': [p for r in each for p in r['problems']],
+           'other_cpu_share': max(r['other_cpu_share'] for r in each)}
+    for name in ('plant_node', 'open_loop_node'):
+        out.setdefault('cpu_us_per_sample', {})[name] = statistics.median(
+            r['cpu_us_per_sample'][name] for r in each)
+    if all('period_p50_us' in r for r in each):
+        for key in ('period_p50_us', 'period_p99_us'):
+            out[key] = statistics.median(r[key] for r in each)
+        out['period_max_us'] = max(r['period_max_us'] for r in each)
+        out['period_pairs'] = sum(r['period_pairs'] for r in each)
+    return out
+
+
 # -- 3. report -----------------------------------------------------------------
 
 def _fmt(x, digits=0):
@@ -392,47 +509,71 @@ def _fmt(x, digits=0):
 
 
 def report(inproc, work, ros):
-    lines = ['', 'In process, no ROS: Simulator(model, 1e-4), free-flight valve events '
-             f"of {next(iter(inproc.values()))['event_samples']} samples from the upper seat, "
-             f"u_u = 0, {next(iter(inproc.values()))['samples']:,} samples, median of "
-             f"{next(iter(inproc.values()))['repeats']}",
+    """The table printed to stdout."""
+    first = next(iter(inproc.values()))
+    lines = ['', f"In process, no ROS: Simulator(model, 1e-4), free-flight valve events of "
+             f"{first['event_samples']} samples from the upper seat, u_u = 0,",
+             f"{first['samples']:,} samples per model, best of {first['repeats']} runs",
              f"{'model':<22}{'u_l V':>7}{'impacts':>9}{'substeps':>10}{'step /s':>10}"
              f"{'step us':>9}{'+read us':>10}"]
     for name, r in inproc.items():
-        impacts = f"{r['events_with_impact']}/{r['events']}" + ('' if r['lands_on_lower_seat']
-                                                                 else '!')
+        impacts = f"{r['events_with_impact']}/{r['events']}"
+        if not r['lands_on_lower_seat']:
+            impacts += ' (does not land!)'
         lines.append(f"{name:<22}{r['u_l_V']:>7.0f}{impacts:>9}{r['substeps_per_sample']:>10.2f}"
                      f"{_fmt(r['step_samples_per_s']):>10}{r['step_us_per_sample']:>9.1f}"
                      f"{r['step_read_us_per_sample']:>10.1f}")
-    lines.append(f"{'plant work, u_l = 0':<22}{0:>7.0f}{'-':>9}{'':>10}"
+    lines.append(f"{'plant_node work':<22}{0:>7.0f}{'-':>9}{'':>10}"
                  f"{_fmt(work['samples_per_s']):>10}{work['us_per_sample']:>9.1f}{'':>10}"
-                 '   (Plant.command + measurement + truth, hoffmann2003)')
+                 f'   ({ROS_MODEL}: Plant.command + measurement + truth)')
     if ros is None:
         return '\n'.join(lines)
-    ref = inproc[ROS_MODEL]['step_samples_per_s']
+    ref = inproc[ROS_MODEL]
     r = ros
-    lines += ['', f"Lock-step through ROS: plant_node ({ROS_MODEL}) + open_loop_node (u_l = 0), "
-              f"{r['samples']:,} samples, 2 processes",
-              f"{'':<34}{'measured':>12}{'reference (no ROS)':>20}{'ratio':>8}",
-              f"{'loop rate, samples/s':<34}{_fmt(r['samples_per_s']):>12}"
-              f"{_fmt(ref):>20}{r['samples_per_s'] / ref:>8.3f}   ({ROS_MODEL} step, free flight)",
-              f"{'':<34}{'':>12}{_fmt(work['samples_per_s']):>20}"
-              f"{r['samples_per_s'] / work['samples_per_s']:>8.3f}   (plant work, u_l = 0)",
-              f"{'us per sample':<34}{r['us_per_sample']:>12.1f}"
-              f"{inproc[ROS_MODEL]['step_read_us_per_sample']:>20.1f}"
-              f"{'':>8}   (reference: step + Sensors.read)",
-              f"{'rate between probes, min..max':<34}"
-              f"{_fmt(r['interval_rate_min']) + '..' + _fmt(r['interval_rate_max']):>12}"
-              f"{'':>28}   ({r['probes']} probes, {r['window_samples']:,} samples, "
-              f"{r['window_s']:.1f} s)"]
+    runs = r['runs']
+    cpu = r['cpu_us_per_sample']
+    lines += ['', f"Lock-step through ROS: plant_node ({ROS_MODEL}) + open_loop_node (u_l = 0 V), "
+              f"{r['samples']:,} samples per run, median of {len(runs)} runs",
+              f"{'':<32}{'measured':>14}{'no-ROS ref.':>13}{'ratio':>8}",
+              f"{'loop rate, samples/s':<32}{_fmt(r['samples_per_s']):>14}"
+              f"{_fmt(ref['step_samples_per_s']):>13}"
+              f"{r['samples_per_s'] / ref['step_samples_per_s']:>8.3f}"
+              f'   ref.: {ROS_MODEL} Simulator.step, free flight',
+              f"{'':<32}{'':>14}{_fmt(work['samples_per_s']):>13}"
+              f"{r['samples_per_s'] / work['samples_per_s']:>8.3f}"
+              '   ref.: plant_node work, u_l = 0',
+              f"{'us per sample (1 / rate)':<32}{r['us_per_sample']:>14.1f}"
+              f"{ref['step_read_us_per_sample']:>13.1f}{'':>8}"
+              '   ref.: step + Sensors.read',
+              f"{'rate of each run':<32}"
+              f"{' / '.join(_fmt(x['samples_per_s']) for x in runs):>14}"
+              '   (fresh processes each)',
+              f"{'rate between probes, min..max':<32}"
+              f"{_fmt(r['interval_rate_min']) + '..' + _fmt(r['interval_rate_max']):>14}"
+              f"{'':>21}   (every ~1 s; {sum(x['probes'] for x in runs)} probes)",
+              f"{'CPU us per sample: plant, loop':<32}"
+              f"{_fmt(cpu['plant_node']) + ', ' + _fmt(cpu['open_loop_node']):>14}"
+              f"{'':>21}   (all threads, over the rate window)"]
     if 'period_p50_us' in r:
-        lines.append(f"{'loop period p50 / p99 / max, us':<34}"
-                     f"{_fmt(r['period_p50_us']) + ' / ' + _fmt(r['period_p99_us']):>12}"
+        lines.append(f"{'loop period p50 / p99 / max, us':<32}"
+                     f"{_fmt(r['period_p50_us']) + ' / ' + _fmt(r['period_p99_us']):>14}"
                      f" / {_fmt(r['period_max_us'])}   ({r['period_pairs']:,} consecutive "
-                     'samples, a probe listening)')
+                     'samples, source timestamps)')
     for p in r['problems']:
         lines.append(f'PROBLEM: {p}')
     return '\n'.join(lines)
+
+
+def _git_revision():
+    """``HEAD`` of the checkout, with ``-dirty`` when ros2_ws/src has changes."""
+    try:
+        head = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=ROOT, capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--', 'ros2_ws/src'], cwd=ROOT,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (head + '-dirty' if dirty else head) or None
 
 
 def main(argv=None):
@@ -440,9 +581,10 @@ def main(argv=None):
     ap.add_argument('--json', metavar='PATH', help='also write the figures as JSON here')
     ap.add_argument('--samples', type=int, default=20000, help='in-process samples per model')
     ap.add_argument('--event', type=int, default=400, help='samples per valve event')
-    ap.add_argument('--repeats', type=int, default=3, help='in-process runs, median taken')
+    ap.add_argument('--repeats', type=int, default=3, help='in-process runs, best taken')
     ap.add_argument('--ros-samples', type=int, default=20000,
-                    help='lock-step samples (open_loop_node samples:=N)')
+                    help='lock-step samples per run (open_loop_node samples:=N)')
+    ap.add_argument('--ros-runs', type=int, default=3, help='lock-step runs, median taken')
     ap.add_argument('--warmup', type=int, default=1000, help='lock-step samples before timing')
     ap.add_argument('--probe-interval', type=float, default=1.0, help='s between rate probes')
     ap.add_argument('--period-samples', type=int, default=2000,
@@ -451,22 +593,38 @@ def main(argv=None):
     ap.add_argument('--no-ros', action='store_true', help='in-process figures only')
     args = ap.parse_args(argv)
     if args.ros_samples < args.warmup + 3 * max(500, args.ros_samples // 20) + (
-            0 if args.no_period else args.period_samples):
+            0 if args.no_period else 2 * args.period_samples):
         ap.error('--ros-samples is too small for --warmup and --period-samples')
 
     # SIGTERM runs the finally blocks (subprocesses get SIGINT and are waited for)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     started = time.monotonic()
+    load_start = os.getloadavg()[0]
+    other = _OtherLoad()
     inproc = bench_models(args.samples, args.event, args.repeats)
     work = bench_plant_work(args.samples, args.repeats)
-    ros = None if args.no_ros else measure_lockstep(
-        args.ros_samples, args.warmup, args.probe_interval,
-        0 if args.no_period else args.period_samples)
+    other_inproc = other.share()
+    ros = None if args.no_ros else measure_lockstep_runs(
+        max(1, args.ros_runs), samples=args.ros_samples, warmup=args.warmup,
+        probe_interval=args.probe_interval,
+        period_samples=0 if args.no_period else args.period_samples)
+    load_end = os.getloadavg()[0]
+    cpus = os.cpu_count() or 1
     print(report(inproc, work, ros))
+    shares = {'in_process': other_inproc}
+    if ros is not None:
+        shares['ros_lockstep'] = ros['other_cpu_share']
+    print('CPU used by other processes meanwhile: ' + ', '.join(
+        f'{k} {100 * v:.0f} %' for k, v in shares.items()) + f' of {cpus} CPUs')
+    if max(shares.values()) > 0.05:
+        print('WARNING: other work ran on the machine during the benchmark: '
+              'the figures are low and noisy')
     figures = {'in_process': inproc, 'plant_work_no_ros': work, 'ros_lockstep': ros,
-               'elapsed_s': time.monotonic() - started,
-               'machine': {'cpus': os.cpu_count(), 'python': platform.python_version(),
-                           'platform': platform.platform()}}
+               'elapsed_s': time.monotonic() - started, 'git': _git_revision(),
+               'machine': {'cpus': cpus, 'python': platform.python_version(),
+                           'platform': platform.platform(),
+                           'loadavg_1min_start': load_start, 'loadavg_1min_end': load_end,
+                           'other_cpu_share': shares}}
     if ros is not None:
         from rclpy.utilities import get_rmw_implementation_identifier
         figures['machine']['rmw'] = get_rmw_implementation_identifier()
@@ -483,4 +641,8 @@ def main(argv=None):
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print('plant_loop: interrupted', file=sys.stderr)
+        sys.exit(130)
