@@ -158,3 +158,18 @@ def test_marginal_hold_on_the_seat_does_not_hang():
     for _ in range(50):
         sim.step(140.71182367952798, 0.0)
     assert sim.n == 50 and all(map(math.isfinite, sim.state))
+
+
+def test_stiff_samples_stop_at_the_seat_and_keep_the_impact_accurate():
+    """Found by the plant benchmark: at 40 V the chung2007 back-EMF rate just
+    before the impact sends samples to Radau, which integrated through the
+    seat into the singular gap and failed."""
+    model = make_model('chung2007')
+    sim = Simulator(model, 1e-4)
+    t_ref, v_ref = reference_impact(model, sim.state, 40.0, 0.0, -1)
+    contacts = []
+    for _ in range(80):
+        contacts += sim.step(40.0, 0.0)
+    assert sim.stiff_samples > 0
+    assert abs(contacts[0].t - t_ref) / t_ref < 1e-6
+    assert contacts[0].v == pytest.approx(v_ref, rel=1e-5)

@@ -180,18 +180,38 @@ class Simulator:
             raise _TooStiff
         return s1, lambda tau: rk4_step(rhs, s0, tau)
 
-    @staticmethod
-    def _stiff_segment(rhs, s0, h):
+    def _stiff_segment(self, rhs, s0, h):
         """Stiff segment by scipy's Radau IIA (L-stable) with its dense output.
 
-        Used where the model's local rate (a saturated coil of ``chung2007``)
-        would need more than the substep cap of explicit steps.
+        Used where the model's local rate (a saturated coil of ``chung2007``, or
+        its back-EMF rate just before an impact) would need more than the
+        substep cap of explicit steps.  It stops at a seat: beyond it the free
+        equations are not the armature's (the gap and f(x) turn singular).
         """
-        sol = solve_ivp(lambda t, s: rhs(s), (0.0, h), s0, method='Radau',
-                        rtol=1e-10, atol=1e-14, dense_output=True)
+        ys = self.model.y_seat
+
+        def seat(t, s):
+            return (s[0] - ys) * (s[0] + ys)
+        seat.terminal = True
+        sol = solve_ivp(lambda t, s: rhs(s), (0.0, h), s0, method='Radau', rtol=1e-10,
+                        atol=1e-14, dense_output=True, events=seat if s0[1] else None)
         if not sol.success:
             raise FloatingPointError(f'stiff integration failed: {sol.message}')
-        return sol.y[:, -1].tolist(), lambda tau: sol.sol(tau).tolist()
+        t_end = sol.t[-1]
+        s1 = sol.y[:, -1].tolist()
+        if t_end >= h:
+            return s1, lambda tau: sol.sol(tau).tolist()
+        # reached a seat at t_end: past it, continue the position linearly through
+        # the seat so the caller's root finding lands on t_end
+        s1[0] = ys if s1[0] > 0.0 else -ys
+
+        def at(tau):
+            if tau < t_end:
+                return sol.sol(tau).tolist()
+            s = list(s1)
+            s[0] += s1[1] * (tau - t_end)
+            return s
+        return at(h), at
 
     def _advance(self, t, h, contacts, segment):
         """Advance ``h`` from time ``t``, handling seat events inside."""
