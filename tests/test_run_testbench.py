@@ -8,10 +8,14 @@ import subprocess
 import time
 from pathlib import Path
 
+import sys
+
 import pytest
 
 from emv_bringup.analysis import load
-from emv_plant.contract import PLANT_CONTACT
+from emv_bringup.compare import main as compare_main
+from emv_bringup.replay import offline_ilc
+from emv_plant.contract import EMV_QOS, PLANT_CONTACT, PLANT_TRUTH
 
 pytestmark = pytest.mark.slow
 SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'
@@ -48,6 +52,43 @@ def test_short_run_writes_bag_summary_and_plots(tmp_path):
     for name in ('learning_curve.png', 'cycles.png', 'impact_histogram.png'):
         assert (out / name).stat().st_size > 1000
     assert PLANT_CONTACT.label == 't,v,seat'
+    # offline, the ILC core over the recorded events commands what the live run did
+    rows = offline_ilc(out / 'bag', 'lqr', 'hoffmann2003')
+    assert len(rows) == 4 and rows[0][2] is not None
+    for cycle, event, live, offline, _ in rows:
+        if live is not None:
+            assert offline == pytest.approx(live, rel=1e-12)
+    assert compare_main([str(out), str(out), '--out', str(tmp_path / 'c.png')]) == 0
+    assert (tmp_path / 'c.png').stat().st_size > 1000
+    # online replay: every recorded truth sample reaches a subscriber again
+    assert replayed_count(out / 'bag', PLANT_TRUTH.topic, 223) == run.counts[PLANT_TRUTH.topic]
+
+
+def replayed_count(bag, topic, domain):
+    import rclpy
+    from rclpy.context import Context
+    from std_msgs.msg import Float64MultiArray
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('replay_listener', context=ctx)
+    got = []
+    node.create_subscription(Float64MultiArray, topic, got.append, EMV_QOS)
+    from rclpy.executors import SingleThreadedExecutor
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    p = subprocess.Popen([sys.executable, '-m', 'emv_bringup.replay', str(bag), '--rate', '0',
+                          '--topics', topic], env=env(domain))
+    try:
+        while p.poll() is None:
+            ex.spin_once(timeout_sec=0.05)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert p.returncode == 0
+    return len(got)
 
 
 def test_sigint_midway_leaves_a_readable_bag(tmp_path):

@@ -22,6 +22,8 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'analyze = emv_bringup.analyze:main',
+        'compare = emv_bringup.compare:main',
         'recorder_node = emv_bringup.recorder_node:main',
+        'replay = emv_bringup.replay:main',
     ]},
 )

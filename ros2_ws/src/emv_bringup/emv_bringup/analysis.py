@@ -16,17 +16,18 @@ from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
 from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time
-from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, PLANT_CONTACT, PLANT_TRUTH)
+from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, PLANT_CONTACT,
+                                PLANT_TRUTH)
 
 __all__ = ['Run', 'load', 'summarise', 'write_outputs']
 
 #: what a bag holds for analysis
-Run = namedtuple('Run', 'records contacts truth live_metrics sample_time counts')
+Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts')
 
 
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
-    records, contacts, truth, live = [], [], [], []
+    records, contacts, truth, live, ffs = [], [], [], [], []
     counts = {}
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
@@ -34,7 +35,7 @@ def load(bag):
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         wanted = [c for c in reader.connections
                   if c.topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
-                                 CYCLE_METRICS.topic)]
+                                 CYCLE_METRICS.topic, FEEDFORWARD.topic)]
         for conn, _, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == EVENT_RECORD.topic:
@@ -46,6 +47,9 @@ def load(bag):
                 truth.append((float(d[PLANT_TRUTH.i_t]), float(d[PLANT_TRUTH.i_seat]),
                               float(d[PLANT_TRUTH.i_y]), float(d[PLANT_TRUTH.i_v]),
                               float(d[PLANT_TRUTH.i_f_gas])))
+            elif conn.topic == FEEDFORWARD.topic:
+                header, u_pre, y_r = FEEDFORWARD.unpack(msg)
+                ffs.append((header, [float(u) for (u,) in u_pre], [float(y) for (y,) in y_r]))
             else:
                 live.append(dict(zip(METRIC_FIELDS, (float(x) for x in msg.data))))
     truth.sort()
@@ -54,7 +58,7 @@ def load(bag):
     rows = next((rows for _, rows in records if len(rows) > 1), None)
     t = EVENT_RECORD.samples.i_t
     sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
-    return Run(records, contacts, truth, live, sample_time, counts)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts)
 
 
 def summarise(run, model='', controller=''):
