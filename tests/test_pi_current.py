@@ -18,7 +18,6 @@ Misprints / gaps of Sec. VII met here:
   lands at 50 kHz and at 10 kHz (the numbers are printed by the tests).
 """
 
-import math
 
 import numpy as np
 import pytest

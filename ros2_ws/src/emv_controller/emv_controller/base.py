@@ -15,9 +15,10 @@ samples and reference samples); it never changes it inside an event.
 import math
 from collections import namedtuple
 
+import numpy as np
 from scipy.optimize import brentq
 
-__all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
+__all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample', 'float_rows',
            'hold_voltage', 'landed']
 
 #: one sensor sample: k = samples since release, t = plant time (s);
@@ -37,6 +38,12 @@ PHASES = ('release', 'preset', 'feedback', 'landed')
 LANDED_GAP = 1.0e-5
 # releasing-coil current (A) below which the release drive stops
 RELEASE_CURRENT = 0.02
+
+
+def float_rows(m):
+    """A matrix as nested tuples of plain floats, for the per-sample hot path
+    (numpy on a 3-element state costs ten times more)."""
+    return tuple(tuple(float(x) for x in row) for row in np.atleast_2d(m))
 
 
 def landed(y, y_seat):

@@ -42,7 +42,7 @@ import math
 import control
 import numpy as np
 
-from emv_controller.base import EventController, hold_voltage, landed
+from emv_controller.base import EventController, float_rows, hold_voltage, landed
 from emv_controller.linearise import linearise_at_contact
 
 __all__ = ['LANDING_Q', 'SontagController', 'TABLE_II', 'sontag_formula', 'saturation_logic',
@@ -101,10 +101,6 @@ def saturation_logic(v_fb, flux, supply, flux_floor=5.0e-3):
     if flux < flux_floor:
         return 0.0
     return max(v_fb, -supply)
-
-
-def _rows(m):
-    return tuple(tuple(float(x) for x in row) for row in np.atleast_2d(m))
 
 
 def _mirror(s):
@@ -237,7 +233,7 @@ class SontagController(EventController):
         k, p, poles = control.lqr(lin.A, lin.B, self.Q, 1.0)
         self.K, self.P = np.asarray(k), np.asarray(p)
         self.lqr_poles = np.asarray(poles)
-        self._p = _rows(self.P)
+        self._p = float_rows(self.P)
         self._k2 = tuple(2.0 * float(x) for x in self.K.ravel())   # Eq. (14)
         self._g_const = self._flux_states and np.allclose(lin.B.ravel(), (0.0, 0.0, 1.0))
         # set point: the equilibrium shift (x, u) per metre, from [A B; C 0]; at
@@ -272,7 +268,7 @@ class SontagController(EventController):
         obs = control.ss(self.A_r - gains @ np.array([[1.0, 0.0]]),
                          np.hstack([np.array([[0.0], [1.0]]), gains]), np.eye(2), 0)
         obs = control.sample_system(obs, self.sample_time, method='foh')
-        self._obs_abcd = tuple(_rows(mat) for mat in (obs.A, obs.B, obs.C, obs.D))
+        self._obs_abcd = tuple(float_rows(mat) for mat in (obs.A, obs.B, obs.C, obs.D))
         self._a0 = model.acceleration([lin.y0, 0.0] + [0.0] * (self._n - 2), 0.0, 0.0, 0.0)
         self.start()
 

@@ -34,7 +34,7 @@ from scipy.interpolate import BSpline
 from scipy.optimize import brentq, minimize
 from scipy.special import lambertw
 
-from emv_controller.base import EventController, hold_voltage, landed
+from emv_controller.base import EventController, float_rows, hold_voltage, landed
 
 __all__ = ['EndControl', 'FlatMap', 'FlatTrajectory', 'FlatnessController', 'PAPER_GAINS',
            'VelocityFilter', 'design_trajectory', 'preset_onset']
@@ -346,7 +346,7 @@ class VelocityFilter:
         _, p, _ = control.dlqe(d.A, [[0.0], [0.0], [1.0]], d.C, force_noise ** 2,
                                position_noise ** 2)
         gain = p @ d.C.T / (d.C @ p @ d.C.T + position_noise ** 2)
-        self.ad = tuple(tuple(float(v) for v in row) for row in d.A)
+        self.ad = float_rows(d.A)
         self.bd = tuple(float(v) for v in d.B[:, 0])
         self.gain = tuple(float(v) for v in gain[:, 0])
         self.alpha, self.ts = float(alpha), float(sample_time)

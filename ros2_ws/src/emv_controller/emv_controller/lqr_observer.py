@@ -20,7 +20,7 @@ import math
 import control
 import numpy as np
 
-from emv_controller.base import EventController, hold_voltage
+from emv_controller.base import EventController, float_rows, hold_voltage
 from emv_controller.linearise import linearise_at_contact
 
 __all__ = ['LQRObserverController', 'desired_trajectory']
@@ -44,10 +44,6 @@ def desired_trajectory(y_fb, v_fb, y_seat, t, beyond=0.0):
     if gap <= 0.0 or v_fb >= 0.0:
         return end
     return max(end + gap * math.exp(v_fb / gap * t), end)
-
-
-def _rows(m):
-    return tuple(tuple(float(x) for x in row) for row in np.atleast_2d(m))
 
 
 class LQRObserverController(EventController):
@@ -95,10 +91,10 @@ class LQRObserverController(EventController):
         observer = control.ss(lin.A - self.L @ lin.C, np.hstack([lin.B, self.L]),
                               np.eye(3), np.zeros((3, 2)))
         self.observer = control.sample_system(observer, sample_time, method='tustin')
-        self._ad = _rows(self.observer.A)
-        self._bd = _rows(self.observer.B)
-        self._cd = _rows(self.observer.C)
-        self._dd = _rows(self.observer.D)
+        self._ad = float_rows(self.observer.A)
+        self._bd = float_rows(self.observer.B)
+        self._cd = float_rows(self.observer.C)
+        self._dd = float_rows(self.observer.D)
         kvec = tuple(float(x) for x in self.K.ravel())
         self._k = kvec
         # algebraic loop of the Tustin feedthrough: u = c - K (Cd z + Dd_u u + Dd_y y)
