@@ -68,6 +68,11 @@ def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
     assert ctrl.rejected['wrong_state'] == 1
     lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(500.0,)], []))   # over the supply
     spin_until(ex, lambda: ctrl.rejected['over_supply'] == 1)
+    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(80.0,)] * 500, []))   # too long
+    spin_until(ex, lambda: ctrl.rejected['wrong_length'] == 1)
+    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(80.0,)], [(-0.02,)]))  # 2 cm
+    spin_until(ex, lambda: ctrl.rejected['out_of_range'] == 1)
+    assert ctrl.runner.feedforward[-1].u_pre == (80.0,)      # the last good one stays
 
 
 def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):

@@ -56,6 +56,8 @@ PARAMETERS = (
          'no measurement for this long: abort an event, coils safe (only a holding coil on)'),
 )
 _LOG_THROTTLE = 1.0
+# a reference may aim this far (m) past a seat, no further
+_Y_R_MARGIN = 1.0e-3
 
 
 def _event_name(event):
@@ -201,6 +203,13 @@ class ControllerNode(Node):
             supply = self.params['supply_voltage']
             if any(abs(u) > supply for (u,) in u_pre):
                 raise FieldError('over_supply', f'feedforward preset beyond +/-{supply} V')
+            limit = self.params['max_event_samples']
+            if len(u_pre) > limit or len(y_r) > limit:
+                raise FieldError('wrong_length', f'feedforward of {len(u_pre)} preset and '
+                                 f'{len(y_r)} reference samples; an event has at most {limit}')
+            reach = self.runner.core.model.y_seat + _Y_R_MARGIN
+            if any(abs(y) > reach for (y,) in y_r):
+                raise FieldError('out_of_range', f'feedforward reference beyond +/-{reach} m')
             self.runner.set_feedforward(int(event), [u for (u,) in u_pre], [y for (y,) in y_r])
         except (FieldError, WrongState) as err:
             self._reject(getattr(err, 'cause', 'wrong_state'), err)
