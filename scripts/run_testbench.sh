@@ -95,6 +95,9 @@ start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
   -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
   -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
 
+# no errexit while monitoring: a Ctrl-C also interrupts whatever the loop runs
+# (sleep, grep), and the trap, not that exit status, decides what happens
+set +e
 status=0 shown=0
 while :; do
   if ! kill -0 "${pids[supervisor]}" 2>/dev/null; then
@@ -117,10 +120,11 @@ while :; do
       | sed 's/.*: cycle /  cycle /'
     shown=$lines
   fi
-  sleep 0.2 || true   # a Ctrl-C kills the sleep too; the trap decides
+  sleep 0.2
 done
 stop_all
 trap - INT TERM
+set -e
 
 if [ ! -f "$out/bag/metadata.yaml" ]; then
   echo "run_testbench: no complete bag in $out/bag, see $out/logs/recorder.log" >&2
