@@ -105,11 +105,22 @@ class EventController:
         """Return ``(u_l, u_u)`` (V, finite, within the supply) for ``sample``."""
         raise NotImplementedError
 
-    def release_voltage(self, i_releasing):
-        """Voltage on the releasing (upper) coil: minus the supply while it still
-        carries current, then 0 (fast demagnetisation through the H-bridge,
-        instead of letting the holding flux decay with the coil's L/R)."""
-        return -self.supply if i_releasing > RELEASE_CURRENT else 0.0
+    def release_voltage(self, s):
+        """Voltage on the releasing (upper) coil for sample ``s``: dead-beat to
+        zero current (the flux it carries gone within one sample, limited to
+        minus the supply), then 0.
+
+        Fast demagnetisation through the H-bridge instead of letting a holding
+        flux decay with the coil's L/R; aiming at zero rather than driving the
+        full supply until the current is gone keeps it from overshooting into
+        an attracting negative current within a sample (seen on chung2007).
+        """
+        if s.i_u <= RELEASE_CURRENT:
+            return 0.0
+        gap = max(self.model.y_seat - s.y, 0.0)
+        lam = self.model.flux_from_current(s.i_u, gap)
+        u = -lam / self.sample_time + 0.5 * self.model.coil_resistance() * s.i_u
+        return max(-self.supply, min(0.0, u))
 
     def clip(self, u):
         """``u`` limited to plus/minus the supply (NaN never leaves a core)."""

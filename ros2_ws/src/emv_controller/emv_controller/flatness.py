@@ -488,7 +488,7 @@ class EndControl(EventController):
             u_l = self.clip(self._preset(s.k))
         self.signals = {'y_hat': -x, 'v_hat': -v, 'a_hat': -acc, 'y_d': y_d, 'y_r': y_r,
                         'i_d': i_d, 'i_c': i_c, 'tau': tau, **self.extra_signals()}
-        return u_l, self.release_voltage(s.i_u)
+        return u_l, self.release_voltage(s)
 
     def extra_signals(self):
         """Core-specific per-sample signals (name -> float)."""

@@ -199,7 +199,7 @@ class LQRObserverController(EventController):
             self.phase, self._holding, self._near = 'feedback', False, 0
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
                         'y_d': y_d, 'y_r': y_r}
-        return u_l, self.release_voltage(s.i_u)
+        return u_l, self.release_voltage(s)
 
     def closed_loop(self):
         """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).
