@@ -54,7 +54,9 @@ class PlantNode(Node):
                                  self._on_realtime_command if realtime else self._on_command,
                                  EMV_QOS)
         self._last_progress = self.plant.sim.n
-        self._tick_times = []
+        # real time: last tick, and count / sum / sum of squares of the periods
+        self._last_tick = None
+        self._periods = [0, 0.0, 0.0]
         if realtime:
             self.create_timer(self.params['sample_time'], self._on_tick)
         else:
@@ -102,7 +104,13 @@ class PlantNode(Node):
             self._warn_rejected(err.cause, err)
 
     def _on_tick(self):
-        self._tick_times.append(time.perf_counter())
+        now = time.perf_counter()
+        if self._last_tick is not None:
+            p = now - self._last_tick
+            self._periods[0] += 1
+            self._periods[1] += p
+            self._periods[2] += p * p
+        self._last_tick = now
         self._publish_contacts(self.plant.tick())
         self._publish_sample()
 
@@ -143,13 +151,11 @@ class PlantNode(Node):
     def report(self):
         """Log the counters (and real-time timing) once, at shutdown."""
         status = self.plant.status()
-        ticks = self._tick_times
-        if len(ticks) > 2:
-            periods = [b - a for a, b in zip(ticks, ticks[1:])]
-            mean = sum(periods) / len(periods)
-            jitter = (sum((p - mean) ** 2 for p in periods) / len(periods)) ** 0.5
+        count, total, squares = self._periods
+        if count > 1:
+            mean = total / count
             status['achieved_period_s'] = mean
-            status['jitter_s'] = jitter
+            status['jitter_s'] = max(squares / count - mean * mean, 0.0) ** 0.5
         line = f'plant_node status: {status}'
         if self.context.ok():
             self.get_logger().info(line)
