@@ -70,14 +70,14 @@ def _learner(core, model, sample_time, supply, settings):
     except AttributeError:
         raise ValueError(f"controller '{core.name}' has no linear closed loop for the ILC; "
                          'run it with ilc:=false') from None
-    if settings == 'paper':
-        tau, gain = paper_time_constant(model), 1.0
-        return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
-                          u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre)
+    # seed 000's printed T_r where it applies, the averaged reluctance elsewhere
     if model.name.startswith('hoffmann'):
         tau, gain = paper_time_constant(model), 1.0
     else:
         tau, gain = averaged_time_constant(model)
+    if settings == 'paper':
+        return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
+                          u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre)
 
     def run(u_pre, y_r):
         r = simulate_event(core, model, sample_time=sample_time,
