@@ -14,6 +14,7 @@ import sys
 import time
 from collections import deque
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -224,12 +225,20 @@ class SupervisorNode(Node):
         self.get_logger().info(f"cycle {m['cycle'] + 1}/{self.sup.cycles} {m['event']}: "
                                f"{'landed' if m['landed'] else 'MISS'}, {impact}, {travel}")
 
+    def flush(self, timeout=2.0):
+        """Wait until every subscriber acknowledged what was published (reliable
+        delivery ends with the publisher: the last metrics must reach the recorder)."""
+        if self.context.ok():
+            for pub in (self._metrics, self._ff, self._valve):
+                pub.wait_for_all_acked(Duration(seconds=timeout))
+
     def summary(self):
         """Results of the run so far, JSON-ready."""
         return {'cycles': self.sup.results, 'skipped': self.sup.skipped}
 
 
 def _report(node):
+    node.flush()
     print(json.dumps({'done': node.sup.done, 'cycles': len(node.sup.results),
                       'skipped': node.sup.skipped}), file=sys.stderr)
 
