@@ -12,6 +12,12 @@ _next = iter(range(_BASE, 230))
 
 
 @pytest.fixture
+def ros_domain():
+    """A ROS_DOMAIN_ID no other test of this run uses (for child processes)."""
+    return next(_next)
+
+
+@pytest.fixture
 def ros_context():
     """An initialised rclpy Context with a domain id no other test uses."""
     import rclpy

@@ -11,8 +11,8 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-__all__ = ['CLOCK', 'CYCLE_METRICS', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD', 'FieldError', 'Layout',
-           'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH', 'SegmentedLayout', 'VALVE_COMMAND',
+__all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD',
+           'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH', 'SegmentedLayout', 'VALVE_COMMAND',
            'VOLTAGE_COMMAND']
 
 #: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
@@ -20,6 +20,8 @@ EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPoli
                      depth=1000, durability=DurabilityPolicy.VOLATILE)
 
 CLOCK = '/clock'
+#: every node's health, diagnostic_msgs/msg/DiagnosticArray (the ROS convention)
+DIAGNOSTICS = '/diagnostics'
 
 
 class FieldError(ValueError):

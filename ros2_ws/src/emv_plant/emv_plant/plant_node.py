@@ -19,6 +19,7 @@ from rosgraph_msgs.msg import Clock
 
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
+from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
@@ -61,6 +62,7 @@ class PlantNode(Node):
             self.create_timer(self.params['sample_time'], self._on_tick)
         else:
             self.create_timer(self.params['republish_period'], self._on_republish)
+        self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(
             f"model {self.params['model']} ({self.plant.model.reference}), "
             f"{self.params['mode']}, T = {self.params['sample_time']} s, supply "
@@ -148,14 +150,19 @@ class PlantNode(Node):
         self._truth_pub.publish(PLANT_TRUTH.pack(sim.truth(), self._truth_msg))
         self._meas_pub.publish(MEASUREMENT.pack(self.plant.measurement(), self._meas_msg))
 
-    def report(self):
-        """Log the counters (and real-time timing) once, at shutdown."""
+    def status(self):
+        """The plant's counters and, in real time, the achieved period and jitter."""
         status = self.plant.status()
         count, total, squares = self._periods
         if count > 1:
             mean = total / count
             status['achieved_period_s'] = mean
             status['jitter_s'] = max(squares / count - mean * mean, 0.0) ** 0.5
+        return status
+
+    def report(self):
+        """Log the counters (and real-time timing) once, at shutdown."""
+        status = self.status()
         line = f'plant_node status: {status}'
         if self.context.ok():
             self.get_logger().info(line)
