@@ -94,9 +94,14 @@ def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
     sup, stub, ex = run(ros_context, {'misbehave': {0: 'twice', 1: 'bad_shape', 2: 'silent'}},
                         cycles=4, record_timeout=0.5)
     spin_until(ex, lambda: sup.sup.done)
-    assert [r['cycle'] for r in sup.sup.results] == [0, 3]
+    # cycle 2 (open) never happened, so the valve is still closed for cycle 3
+    # (close): that one is skipped without a command
+    assert [r['cycle'] for r in sup.sup.results] == [0]
+    assert [c[0] for c in stub.commands] == [0, 1, 2]
     reasons = [s[2] for s in sup.sup.skipped]
     assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
+    assert sup.sup.skipped[-1] == (3, 1, 'valve already there')
+    assert sup.rejected['unexpected_record'] == 1
 
 
 def test_gas_force_scenario_steps_the_plant_parameter(ros_context):

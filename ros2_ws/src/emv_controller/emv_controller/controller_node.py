@@ -22,6 +22,7 @@ from emv_controller.registry import CONTROLLERS, make_controller
 from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
@@ -78,6 +79,8 @@ class ControllerNode(Node):
                                        p['max_event_samples'], p['post_landing_samples'])
         self.rejected = Counter()
         self.events = 0
+        self.plant_restarts = 0
+        self._synced = False      # seat taken from the first measured position
         self._last_n = -1
         self._last_cmd = None
         self._pending = None      # (cycle, event, n_start) of a commanded event
@@ -96,6 +99,7 @@ class ControllerNode(Node):
         self._last_seen = time.monotonic()
         self._timed_out = False
         self.create_timer(p['measurement_timeout'] / 2.0, self._on_watchdog)
+        self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(f"controller {core.name} ({core.reference}) on model "
                                f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V")
 
@@ -114,6 +118,8 @@ class ControllerNode(Node):
         self._timed_out = False
         if not all(map(math.isfinite, m[:5])):
             return self._reject('non_finite', f'measurement {m}')
+        if not self._synced or (n == 0 and self._last_n > 0):
+            self._resync(m)
         if n == self._last_n:           # the plant re-published: our command was lost
             self._cmd_pub.publish(self._last_cmd)
             return
@@ -138,6 +144,33 @@ class ControllerNode(Node):
         self._cmd_pub.publish(self._last_cmd)
         if record is not None:
             self._publish_record(record)
+
+    def _resync(self, m):
+        """First sample after our start or the plant's restart: seat from the position."""
+        restarted = self._synced
+        self._synced = True
+        record = self.runner.resync(m[MEASUREMENT.i_y])
+        self._last_n, self._last_cmd = -1, None
+        if restarted:
+            # a commanded release sample counts the old plant's samples
+            self._pending = None
+            self.plant_restarts += 1
+            self.get_logger().error('the plant restarted (sample 0 again): '
+                                    f"{'event aborted, ' if record else ''}seat "
+                                    f'{self.runner.seat:+d} from the measured position')
+        elif self.runner.seat != (1 if self.params['initial_state'] == 'closed' else -1):
+            self.get_logger().warning(f'armature found at seat {self.runner.seat:+d} '
+                                      f"(0 = neither), not {self.params['initial_state']}")
+        if record is not None:
+            self._publish_record(record)
+
+    def status(self):
+        """Counters for /diagnostics."""
+        return {'sample': self._last_n, 'seat': self.runner.seat, 'in_event': self.runner.busy,
+                'events': self.events, 'plant_restarts': self.plant_restarts,
+                'rejected': dict(self.rejected),
+                'fault': f"no measurement for {self.params['measurement_timeout']} s"
+                if self._timed_out else ''}
 
     def _on_watchdog(self):
         if self._timed_out or self._last_n < 0:

@@ -103,6 +103,18 @@ class ValveEventRunner:
         unknown, nothing is held.  Its record, or None outside an event."""
         return self._finish(landed=False, seat=0) if self.busy else None
 
+    def resync(self, y, tolerance=2.0e-4):
+        """After a restart (this node's or the plant's): end a running event as a
+        miss and take the seat from the measured position ``y`` (within
+        ``tolerance`` m of a seat; 0 = in flight, nothing held).  Returns the
+        aborted record or None."""
+        record = self.abort()
+        y_seat = self.core.model.y_seat
+        self.seat = 1 if y > y_seat - tolerance else -1 if y < tolerance - y_seat else 0
+        if self.seat:
+            self.last_event = self.seat
+        return record
+
     def step(self, n, t, y, i_l, i_u, phi_l, phi_u):
         """Voltages ``(u_l, u_u)`` for wire sample ``n``, and the finished record or None."""
         if not self.busy:

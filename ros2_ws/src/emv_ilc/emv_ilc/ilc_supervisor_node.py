@@ -10,9 +10,12 @@ Run: ``ros2 run emv_ilc ilc_supervisor --ros-args -p cycles:=40``.
 
 import json
 import math
+import os
 import sys
+import tempfile
 import time
-from collections import deque
+from collections import Counter, deque
+from pathlib import Path
 
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -26,6 +29,7 @@ from emv_ilc.supervisor import Supervisor
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
@@ -61,6 +65,9 @@ PARAMETERS = (
          'node whose gas_force_peak parameter the scenario sets (simulator only)'),
     Spec('wait_for_recorder', '', 'node name, or empty', lambda x: isinstance(x, str),
          'before the first event, wait until this node subscribes to every topic of the graph'),
+    Spec('state_file', '', 'file path, or empty', lambda x: isinstance(x, str),
+         'written atomically after every cycle; if it exists at start-up the run resumes '
+         'from it (schedule and learned feedforward)'),
     Spec('record_timeout', 10.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
          'a cycle whose record has not come after this long is skipped'),
 )
@@ -96,8 +103,14 @@ class SupervisorNode(Node):
         self.sup = Supervisor(p['cycles'], first, round(p['dwell'] / p['sample_time']),
                               p['sample_time'], supply, learners or {}, p['gas_force_step'],
                               p['gas_force_every'], p['gas_force_sign'])
+        if p['state_file'] and Path(p['state_file']).exists():
+            self._resume(p['state_file'])
         self.contacts = deque(maxlen=1000)
         self.truth = deque(maxlen=200000)
+        self.rejected = Counter()
+        self.resyncs = Counter()
+        self._truth_n = None
+        self._plant_restarted = False
         self._gas_applied = 0.0
         self._gas_future = None
         self._sent_at = None
@@ -112,40 +125,90 @@ class SupervisorNode(Node):
         self.create_subscription(Float64MultiArray, PLANT_TRUTH.topic, self._on_truth, EMV_QOS)
         self._plant_params = AsyncParameterClient(self, p['plant_node'])
         self.create_timer(_TICK, self._on_tick)
+        self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(f"{p['cycles']} cycles, ILC {'on' if learners else 'off'} "
                                f"({p['controller']} on {p['model']}), gas step "
                                f"{p['gas_force_step']} N / {p['gas_force_every']} cycles")
 
     # -- inputs ---------------------------------------------------------------
 
+    def _resume(self, path):
+        try:
+            state = json.loads(Path(path).read_text())
+            self.sup.restore(state)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise ValueError(f'state_file {path}: cannot resume from it ({err}); move it away '
+                             'to start afresh') from None
+        self.get_logger().info(f'resuming from {path} at cycle {self.sup.cycle + 1} '
+                               f'of {self.sup.cycles}')
+
+    def _save(self):
+        """Write the state file atomically (a crash leaves the old or the new one)."""
+        path = Path(self.params['state_file'])
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + '.')
+        with os.fdopen(fd, 'w') as f:
+            json.dump(self.sup.state(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    def _reject(self, cause, text):
+        self.rejected[cause] += 1
+        self.get_logger().warning(f'rejected ({cause}, {self.rejected[cause]} so far): {text}',
+                                  throttle_duration_sec=1.0)
+
     def _on_contact(self, msg):
         try:
             self.contacts.append(PLANT_CONTACT.unpack(msg))
         except FieldError as err:
-            self.get_logger().warning(f'bad contact message: {err}', throttle_duration_sec=1.0)
+            self._reject(err.cause, f'contact message: {err}')
 
     def _on_truth(self, msg):
-        d = msg.data
-        if len(d) == PLANT_TRUTH.size:
-            self.truth.append((d[PLANT_TRUTH.i_t], d[PLANT_TRUTH.i_seat]))
+        try:
+            d = PLANT_TRUTH.unpack(msg)
+        except FieldError as err:
+            return self._reject(err.cause, f'truth message: {err}')
+        n = d[PLANT_TRUTH.i_n]
+        if self._truth_n is not None and n < self._truth_n:
+            self._plant_restarted = True   # a new plant counts from sample 0 again
+            self.truth.clear()
+            self.contacts.clear()
+        self._truth_n = n
+        self.truth.append((d[PLANT_TRUTH.i_t], d[PLANT_TRUTH.i_seat]))
 
     def _on_record(self, msg):
         try:
             header, rows = EVENT_RECORD.unpack(msg)
         except FieldError as err:
-            self.get_logger().error(f'skipping an event record ({err.cause}): {err}')
-            return
+            return self._reject(err.cause, f'event record skipped: {err}')
         # contacts and truth travel on other topics: give them a tick to arrive
         self._records.append((time.monotonic(), header, rows))
 
     def _ingest(self, header, rows):
         m = self.sup.record(header, rows, list(self.contacts), list(self.truth))
         if m is None:
-            self.get_logger().error(f'skipping an unexpected record (cycle {header[0]:.0f}, '
-                                    f'event {header[1]:+.0f})')
-            return
+            return self._reject('unexpected_record', f'cycle {header[0]:.0f}, event '
+                                f'{header[1]:+.0f} was not awaited')
         self._sent_at = None
         self._publish_metrics(m)
+        self._cycle_done()
+
+    def _cycle_done(self):
+        if self.params['state_file']:
+            self._save()
+
+    def _resync(self, reason):
+        """Plant or controller restarted: skip the awaited cycle, discover the graph
+        again, re-apply the gas force, time the next release afresh."""
+        self.resyncs[reason.replace(' ', '_')] += 1
+        self.get_logger().error(f'{reason}: cycle {self.sup.cycle + 1} skipped, '
+                                'resynchronising')
+        self.sup.resync(reason, self._truth_n or 0)
+        self._records.clear()
+        self._sent_at = None
+        self._started = False
+        self._gas_applied = None
+        self._cycle_done()
 
     # -- schedule ---------------------------------------------------------------
 
@@ -153,11 +216,17 @@ class SupervisorNode(Node):
         sup = self.sup
         while self._records and time.monotonic() - self._records[0][0] >= _SETTLE:
             self._ingest(*self._records.popleft()[1:])
+        if self._plant_restarted:
+            self._plant_restarted = False
+            return self._resync('plant restarted')
         if sup.waiting is not None:
+            if self.count_publishers(EVENT_RECORD.topic) == 0:
+                return self._resync('controller lost')
             if self._sent_at and time.monotonic() - self._sent_at > self.params['record_timeout']:
                 self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
                 sup.skip('timeout')
                 self._sent_at = None
+                self._cycle_done()
             return
         if sup.done or self._gas_future is not None:
             return
@@ -205,6 +274,12 @@ class SupervisorNode(Node):
     def _command(self):
         sup = self.sup
         event = sup.next_event
+        if self.truth and self.truth[-1][1] == event:
+            # e.g. resumed after the controller finished the cycle that was in flight
+            sup.skip_next('valve already there')
+            self.get_logger().warning(f'cycle {sup.cycle}: the valve is already '
+                                      f"{'open' if event < 0 else 'closed'}, skipped")
+            return self._cycle_done()
         try:
             ff = sup.feedforward(event)
         except ValueError as err:
@@ -231,6 +306,14 @@ class SupervisorNode(Node):
         if self.context.ok():
             for pub in (self._metrics, self._ff, self._valve):
                 pub.wait_for_all_acked(Duration(seconds=timeout))
+
+    def status(self):
+        """Counters for /diagnostics."""
+        sup = self.sup
+        return {'cycle': sup.cycle, 'cycles': sup.cycles, 'done': sup.done,
+                'skipped': len(sup.skipped), 'rejected': dict(self.rejected),
+                'resyncs': dict(self.resyncs),
+                'warning': f'{len(sup.skipped)} cycle(s) skipped' if sup.skipped else ''}
 
     def summary(self):
         """Results of the run so far, JSON-ready."""

@@ -48,6 +48,14 @@ class DirectionLearner:
         u_pre, y_r = self.learner.feedforward()
         return list(u_pre), [self.mirror * y for y in y_r]
 
+    def state(self):
+        """What the direction learned, JSON-ready."""
+        return self.learner.state()
+
+    def restore(self, state):
+        """Continue from :meth:`state` (raises ValueError if it does not fit)."""
+        self.learner.restore(state)
+
     def update(self, header, rows, metrics):
         """Learn from one event record and its metrics; return the learner's info."""
         m, k_fb = self.mirror, int(header[H.i_switch_index])

@@ -369,6 +369,36 @@ class ILCLearner:
         self._good = self._best = None
         self._set([self._clip_u(self.u_pre_initial)], [])   # y_r empty: the controller's own
 
+    def state(self):
+        """What was learned, JSON-ready (for :meth:`restore` after a restart)."""
+        def good(g):
+            return None if g is None else [g[0].tolist(), g[1].tolist(), int(g[2])]
+        return {'cycle': self.cycle, 'best_v_c': self.best_v_c, 'beta': self._beta,
+                'backtracks': self._backtracks, 'settled': self._settled,
+                'good_rms': self._good_rms, 'good': good(self._good),
+                'best': None if self._best is None else [good(self._best[0]), self._best[1]],
+                'u_pre': self._u_pre, 'y_r': self._y_r}
+
+    def restore(self, state):
+        """Continue from a :meth:`state` of a learner with the same design."""
+        def good(g):
+            if g is None:
+                return None
+            u, step = np.asarray(g[0], dtype=float), np.asarray(g[1], dtype=float)
+            if u.shape != (self.n_in,) or step.shape != (self.n_in,):
+                raise ValueError(f'learner state of {len(u)} inputs, this design has {self.n_in}')
+            return u, step, int(g[2])
+        u_pre, y_r = list(map(float, state['u_pre'])), list(map(float, state['y_r']))
+        if not all(map(math.isfinite, u_pre + y_r)) or any(abs(u) > self.supply for u in u_pre):
+            raise ValueError('learner state holds a non-finite or over-supply feedforward')
+        best = state['best']
+        self._good, self._best = good(state['good']), None if best is None else (
+            good(best[0]), float(best[1]))
+        self.cycle, self.best_v_c = int(state['cycle']), state['best_v_c']
+        self._beta, self._backtracks = float(state['beta']), int(state['backtracks'])
+        self._settled, self._good_rms = state['settled'], float(state['good_rms'])
+        self._set(u_pre, y_r)
+
     def feedforward(self):
         """``(u_pre, y_r)`` lists for the next event (as ``emv_controller.base.Feedforward``)."""
         return list(self._u_pre), list(self._y_r)

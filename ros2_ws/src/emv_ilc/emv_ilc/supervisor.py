@@ -106,12 +106,46 @@ class Supervisor:
         self._advance(event)
         return m
 
+    def state(self):
+        """Schedule and learners after the last finished cycle, JSON-ready."""
+        return {'cycle': self.cycle, 'next_event': self.next_event, 'last_n': self.last_n,
+                'results': len(self.results), 'skipped': [list(s) for s in self.skipped],
+                'learners': {str(e): lr.state() for e, lr in self.learners.items() if lr}}
+
+    def restore(self, state):
+        """Continue a run from :meth:`state` (raises ValueError if it does not fit)."""
+        learned = state['learners']
+        if set(learned) != {str(e) for e, lr in self.learners.items() if lr}:
+            raise ValueError(f'state has learners for events {sorted(learned)}, this run '
+                             f'learns {sorted(str(e) for e, lr in self.learners.items() if lr)}')
+        if int(state['next_event']) not in (OPEN, CLOSE):
+            raise ValueError(f"state's next event {state['next_event']} is not -1 or +1")
+        for e, lr in self.learners.items():
+            if lr:
+                lr.restore(learned[str(e)])
+        self.cycle, self.next_event = int(state['cycle']), int(state['next_event'])
+        self.last_n = None if state['last_n'] is None else int(state['last_n'])
+        self.skipped = [tuple(s) for s in state['skipped']]
+        self.waiting = None
+
+    def resync(self, reason, n_now):
+        """The plant restarted (its samples count from 0 again) or the controller
+        did: the awaited cycle is skipped, the next release is ``dwell`` samples
+        after the plant's sample ``n_now``."""
+        self.skip(reason)
+        self.last_n = int(n_now)
+
     def skip(self, reason):
         """The awaited record did not come: log it as skipped and go on."""
         if self.waiting is not None:
             self.skipped.append(self.waiting + (reason,))
             self._advance(self.waiting[1])
             self.waiting = None
+
+    def skip_next(self, reason):
+        """Skip the next event without commanding it (the valve is already there)."""
+        self.skipped.append((self.cycle, self.next_event, reason))
+        self._advance(self.next_event)
 
     def _advance(self, event):
         self.cycle += 1
