@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from ruamel.yaml import YAML
 from std_msgs.msg import Float64MultiArray, String
 
-from emv_plant.contract import CLOCK, EMV_QOS, MEASUREMENT, PLANT_TRUTH
+from emv_plant.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH
 
 _SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
 if str(_SRC / 'emv_bringup') not in sys.path:   # the sources under test, not an old install
@@ -229,7 +229,7 @@ def info_of(node):
 
 def test_records_every_topic_without_loss(ros_context, tmp_path):
     bag = tmp_path / 'bag'
-    rec = InProcess(ros_context, output=str(bag), topics_exclude=['/debug/*'],
+    rec = InProcess(ros_context, output=str(bag), topics_exclude=['/debug/*', DIAGNOSTICS],
                     discovery_period=0.05)
     pub = Publisher(ros_context)
     try:
@@ -253,7 +253,7 @@ def test_records_every_topic_without_loss(ros_context, tmp_path):
 def test_sim_time_stamps_from_clock(ros_context, tmp_path):
     bag = tmp_path / 'bag'
     rec = InProcess(ros_context, output=str(bag), timestamp='sim', discovery_period=0.05,
-                    topics_exclude=['/debug/*'])
+                    topics_exclude=['/debug/*', DIAGNOSTICS])
     pub = Publisher(ros_context)
     n = 300
     try:
@@ -279,7 +279,8 @@ def test_latched_and_mixed_reliability_topics(ros_context, tmp_path):
     latched = node.create_publisher(String, '/latched', QoSProfile(
         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     latched.publish(String(data='before the recorder'))   # kept for a transient-local reader
-    rec = InProcess(ros_context, output=str(bag), discovery_period=0.05)
+    rec = InProcess(ros_context, output=str(bag), discovery_period=0.05,
+                    topics_exclude=[DIAGNOSTICS])
     reliable = node.create_publisher(String, '/x', 10)
     try:
         end = time.monotonic() + 10
@@ -315,7 +316,8 @@ def test_subprocess_signal_leaves_a_complete_bag(ros_context, tmp_path, sig):
                PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
                                            os.environ.get('PYTHONPATH', '')]))
     proc = subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
-                             '-p', f'output:={bag}', '-p', 'topics_exclude:=[/debug/*]',
+                             '-p', f'output:={bag}',
+                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
                              '-p', 'discovery_period:=0.05'],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pub = Publisher(ros_context)
@@ -334,6 +336,64 @@ def test_subprocess_signal_leaves_a_complete_bag(ros_context, tmp_path, sig):
     for topic in TOPICS:
         assert f'{topic}: {N}' in out   # the per-topic counts logged at shutdown
     check_bag(bag, N, publisher_info)
+
+
+def test_sigkill_loses_only_the_open_chunk_and_recovers(ros_context, tmp_path):
+    """After SIGKILL the mcap stream reader reads every closed chunk of the file
+    as it is; ``bag_recover`` makes it a complete bag for rosbags and mcap."""
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+    from emv_bringup.recover import recover
+    bag = tmp_path / 'bag'
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
+               PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
+                                           os.environ.get('PYTHONPATH', '')]))
+    proc = subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
+                             '-p', f'output:={bag}',
+                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
+                             '-p', 'discovery_period:=0.05'],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pub = Publisher(ros_context)
+    n = 3 * N                       # about 3 MiB: a few chunks closed, one open
+    try:
+        pub.wait_matched()
+        pub.run(n, rate=2 * RATE)
+        time.sleep(1.0)             # everything received and written to the open chunk
+    finally:
+        proc.kill()
+        proc.wait(10)
+    assert not (bag / 'metadata.yaml').exists()    # killed: nothing was closed
+    (path,) = bag.glob('*.mcap')
+    streamed, sizes = {}, {}
+    with path.open('rb') as f:
+        channels = {}
+        try:
+            for record in StreamReader(f).records:
+                if type(record).__name__ == 'Channel':
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = channels[record.channel_id]
+                    streamed[topic] = streamed.get(topic, 0) + 1
+                    sizes[topic] = len(record.data) + 31     # MCAP message record size
+        except Exception:    # noqa: BLE001 - the truncated tail ends the stream
+            pass
+    lost = {t: n - streamed.get(t, 0) for t in TOPICS}
+    assert sum(streamed.values()) > 0
+    # only the chunk being filled is lost: rosbags closes a chunk beyond 1 MiB
+    assert sum(lost[t] * sizes[t] for t in TOPICS) <= 2**20 + max(sizes.values())
+    counts = recover(bag, tmp_path / 'recovered')
+    assert counts == streamed
+    msgs, _ = read_rosbags(tmp_path / 'recovered')
+    mmsgs, summary, _ = read_mcap(tmp_path / 'recovered')
+    for topic in TOPICS:    # a prefix of what was published, intact, through both readers
+        assert [v for _, v in msgs[topic]] == [expected_values(topic, k)
+                                               for k in range(streamed[topic])]
+        assert mmsgs[topic] == msgs[topic]
+    meta = read_metadata(tmp_path / 'recovered')
+    assert meta['message_count'] == sum(streamed.values())
+    offered = {t['topic_metadata']['name']: t['topic_metadata']['offered_qos_profiles']
+               for t in meta['topics_with_message_count']}
+    assert all(q[0]['reliability'] == 'reliable' for q in offered.values())
 
 
 def test_bad_output_exits_with_code_2(tmp_path):

@@ -38,6 +38,7 @@ from rclpy.task import Future
 
 from emv_bringup.bag import Bag, BagError, qos_from_profile, subscription_policy
 from emv_plant.contract import CLOCK
+from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.node_tools import declare_specs
 from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
 
@@ -142,6 +143,7 @@ class RecorderNode(Node):
         self._last_total = -1
         self.create_timer(p['discovery_period'], self.discover)
         self.create_timer(_TICK, self._on_tick)
+        self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(
             f"recording to {self.bag.path} (MCAP{', zstd' if p['compression'] else ''}, "
             f"{p['timestamp']} time), excluding {list(self._exclude)}")
@@ -241,6 +243,14 @@ class RecorderNode(Node):
                 write(conn, self._clock_ns, data)
             return on_clock
         return lambda data: write(conn, self._clock_ns, data)
+
+    def status(self):
+        """Counters for /diagnostics: topics recorded, messages written and lost."""
+        counts = self.bag.counts()
+        lost = sum(self.lost.values())
+        return {'bag': str(self.bag.path), 'topics': len(counts),
+                'messages': sum(counts.values()), 'lost': dict(self.lost),
+                'warning': f'{lost} message(s) reported lost by the middleware' if lost else ''}
 
     # -- stopping ---------------------------------------------------------------
 
