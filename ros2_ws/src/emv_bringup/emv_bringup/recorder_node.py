@@ -39,7 +39,7 @@ from rclpy.task import Future
 from emv_bringup.bag import Bag, BagError, qos_from_profile, subscription_policy
 from emv_plant.contract import CLOCK
 from emv_plant.diagnostics import attach_diagnostics
-from emv_plant.node_tools import declare_specs
+from emv_plant.node_tools import declare_specs, wall_timer
 from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
 
 __all__ = ['PARAMETERS', 'RecorderNode', 'main', 'make_executor', 'spin_until_done']
@@ -141,8 +141,8 @@ class RecorderNode(Node):
         self.event_handlers = p['executor'] != 'events'
         self._drain_until = None
         self._last_total = -1
-        self.create_timer(p['discovery_period'], self.discover)
-        self.create_timer(_TICK, self._on_tick)
+        wall_timer(self, p['discovery_period'], self.discover)
+        wall_timer(self, _TICK, self._on_tick)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(
             f"recording to {self.bag.path} (MCAP{', zstd' if p['compression'] else ''}, "

@@ -24,7 +24,7 @@ from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, 
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
-from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 
 __all__ = ['ControllerNode', 'PARAMETERS', 'main']
@@ -98,7 +98,7 @@ class ControllerNode(Node):
                                  EMV_QOS)
         self._last_seen = time.monotonic()
         self._timed_out = False
-        self.create_timer(p['measurement_timeout'] / 2.0, self._on_watchdog)
+        wall_timer(self, p['measurement_timeout'] / 2.0, self._on_watchdog)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(f"controller {core.name} ({core.reference}) on model "
                                f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V")

@@ -31,7 +31,7 @@ from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEE
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS
-from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 
 __all__ = ['PARAMETERS', 'SupervisorNode', 'main']
@@ -124,7 +124,7 @@ class SupervisorNode(Node):
                                  EMV_QOS)
         self.create_subscription(Float64MultiArray, PLANT_TRUTH.topic, self._on_truth, EMV_QOS)
         self._plant_params = AsyncParameterClient(self, p['plant_node'])
-        self.create_timer(_TICK, self._on_tick)
+        wall_timer(self, _TICK, self._on_tick)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(f"{p['cycles']} cycles, ILC {'on' if learners else 'off'} "
                                f"({p['controller']} on {p['model']}), gas step "

@@ -12,6 +12,7 @@ The status is published every ``period`` seconds and once more on request
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from emv_plant.contract import DIAGNOSTICS
+from emv_plant.node_tools import wall_timer
 
 __all__ = ['Diagnostics', 'attach_diagnostics', 'flatten', 'health']
 
@@ -59,7 +60,7 @@ class Diagnostics:
         self._pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
         self._previous = None
         self.level = OK
-        self._timer = node.create_timer(period, self.publish)
+        self._timer = wall_timer(node, period, self.publish)
 
     def publish(self):
         """Publish the node's status now; returns ``(level, message)``."""

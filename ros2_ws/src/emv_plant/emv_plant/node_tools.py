@@ -5,9 +5,20 @@ import sys
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ['declare_specs', 'run_node']
+__all__ = ['declare_specs', 'run_node', 'wall_timer']
+
+
+def wall_timer(node, period, callback):
+    """A timer of ``node`` on the steady clock.
+
+    Timeouts, watchdogs and polling must not follow ROS time: with
+    ``use_sim_time`` it is the plant's /clock, which stops between lock-step
+    events and jumps when a plant restarts.
+    """
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def declare_specs(node, specs, runtime=()):

@@ -72,6 +72,9 @@ PARAMETERS = (
          'PWM duty resolution in bits per polarity (0 = ideal)'),
     Spec('republish_period', 0.2, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
          'lockstep: re-publish the current sample when no command came for this long'),
+    Spec('command_timeout', 0.05, '(0, 60] s (wall clock)', finite(0.0, 60.0, lo_open=True),
+         'realtime: no valid command for this long -> both coils 0 V (the actuator\'s '
+         'fail-safe: the springs centre the armature) until commands come again'),
 )
 
 def _coerce(spec, x):

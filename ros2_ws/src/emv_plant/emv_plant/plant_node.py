@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
-from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
 
@@ -57,11 +57,12 @@ class PlantNode(Node):
         self._last_progress = self.plant.sim.n
         # real time: last tick, and count / sum / sum of squares of the periods
         self._last_tick = None
+        self._last_command = time.perf_counter()
         self._periods = [0, 0.0, 0.0]
         if realtime:
-            self.create_timer(self.params['sample_time'], self._on_tick)
+            wall_timer(self, self.params['sample_time'], self._on_tick)
         else:
-            self.create_timer(self.params['republish_period'], self._on_republish)
+            wall_timer(self, self.params['republish_period'], self._on_republish)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(
             f"model {self.params['model']} ({self.plant.model.reference}), "
@@ -104,6 +105,8 @@ class PlantNode(Node):
             self.plant.hold(*cmd)
         except Rejected as err:
             self._warn_rejected(err.cause, err)
+            return
+        self._last_command = time.perf_counter()
 
     def _on_tick(self):
         now = time.perf_counter()
@@ -113,6 +116,11 @@ class PlantNode(Node):
             self._periods[1] += p
             self._periods[2] += p * p
         self._last_tick = now
+        if now - self._last_command > self.params['command_timeout'] and \
+                self.plant.held != (0.0, 0.0):
+            self.plant.release()
+            self.get_logger().error(f"no valid command for {self.params['command_timeout']} s: "
+                                    'both coils 0 V until commands come again')
         self._publish_contacts(self.plant.tick())
         self._publish_sample()
 
