@@ -10,7 +10,7 @@ from emv_plant.models import make_model
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
 
-__all__ = ['Plant', 'Rejected']
+__all__ = ['Plant', 'Rejected', 'check_command']
 
 
 class Rejected(ValueError):
@@ -19,6 +19,15 @@ class Rejected(ValueError):
     def __init__(self, cause, text):
         super().__init__(text)
         self.cause = cause
+
+
+def check_command(n, u_l, u_u):
+    """Raise :class:`Rejected` (``non_finite``, ``bad_index``) for a command no
+    plant or driver may apply."""
+    if not (math.isfinite(n) and math.isfinite(u_l) and math.isfinite(u_u)):
+        raise Rejected('non_finite', f'non-finite command n={n} u_l={u_l} u_u={u_u}')
+    if n != int(n):
+        raise Rejected('bad_index', f'sample index {n} is not an integer')
 
 
 class Plant:
@@ -36,6 +45,7 @@ class Plant:
                                flux=p['flux_sensor'])
         self.rejected = Counter()
         self.late = 0
+        self.watchdog_trips = 0
         self.contacts = 0
         self.held = (0.0, 0.0)
         self._measurement = None
@@ -54,12 +64,6 @@ class Plant:
     def _voltages(self, u_l, u_u):
         return self.actuator.apply(u_l), self.actuator.apply(u_u)
 
-    def _check(self, n, u_l, u_u):
-        if not (math.isfinite(n) and math.isfinite(u_l) and math.isfinite(u_u)):
-            raise Rejected('non_finite', f'non-finite command n={n} u_l={u_l} u_u={u_u}')
-        if n != int(n):
-            raise Rejected('bad_index', f'sample index {n} is not an integer')
-
     def command(self, n, u_l, u_u):
         """Lock-step: integrate one sample if ``n`` is the awaited sample.
 
@@ -67,7 +71,7 @@ class Plant:
         (counted in :attr:`rejected`) otherwise.
         """
         try:
-            self._check(n, u_l, u_u)
+            check_command(n, u_l, u_u)
             if n < self.sim.n:
                 raise Rejected('stale', f'command for sample {int(n)}, awaiting {self.sim.n}')
             if n > self.sim.n:
@@ -82,13 +86,19 @@ class Plant:
         """Real time: hold this command from now on; count it late if its sample
         has passed."""
         try:
-            self._check(n, u_l, u_u)
+            check_command(n, u_l, u_u)
         except Rejected as err:
             self.rejected[err.cause] += 1
             raise
         if n < self.sim.n:
             self.late += 1
         self.held = self._voltages(u_l, u_u)
+
+    def release(self):
+        """Real time: both coils to 0 V (the controller went silent); counted."""
+        if self.held != (0.0, 0.0):
+            self.held = (0.0, 0.0)
+            self.watchdog_trips += 1
 
     def tick(self):
         """Real time: integrate one sample with the held command."""
@@ -103,4 +113,5 @@ class Plant:
         """Counters for logs and diagnostics."""
         return {'sample': self.sim.n, 'contacts': self.contacts,
                 'rejected': dict(self.rejected), 'late': self.late,
+                'watchdog_trips': self.watchdog_trips,
                 'clipped': self.actuator.clipped, 'stiff_samples': self.sim.stiff_samples}
