@@ -94,18 +94,19 @@ def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
     sup, stub, ex = run(ros_context, {'misbehave': {0: 'twice', 1: 'bad_shape', 2: 'silent'}},
                         cycles=4, record_timeout=0.5)
     spin_until(ex, lambda: sup.sup.done)
-    # cycle 2 (open) never happened, so the valve is still closed for cycle 3
-    # (close): that one is skipped without a command
-    assert [r['cycle'] for r in sup.sup.results] == [0]
-    assert [c[0] for c in stub.commands] == [0, 1, 2]
+    # cycle 2 (open) never happened, so the valve is still closed for cycle 3:
+    # it opens instead of closing
+    assert [r['cycle'] for r in sup.sup.results] == [0, 3]
+    assert [c[1] for c in stub.commands] == [-1, 1, -1, -1]
     reasons = [s[2] for s in sup.sup.skipped]
     assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
-    assert sup.sup.skipped[-1] == (3, 1, 'valve already there')
     assert sup.rejected['unexpected_record'] == 1
 
 
 def test_gas_force_scenario_steps_the_plant_parameter(ros_context):
-    plant = PlantNode(context=ros_context)
+    # the stub plays the plant's truth; the real plant only takes the parameter
+    plant = PlantNode(context=ros_context, cli_args=['--ros-args', '-r',
+                                                     f'{PLANT_TRUTH.topic}:=/unused/truth'])
     sup, stub, ex = run(ros_context, cycles=5, gas_force_step=2.0, gas_force_every=2,
                         gas_force_sign=-1.0)
     ex.add_node(plant)

@@ -68,7 +68,7 @@ PARAMETERS = (
     Spec('state_file', '', 'file path, or empty', lambda x: isinstance(x, str),
          'written atomically after every cycle; if it exists at start-up the run resumes '
          'from it (schedule and learned feedforward)'),
-    Spec('record_timeout', 10.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
+    Spec('record_timeout', 5.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
          'a cycle whose record has not come after this long is skipped'),
 )
 _TICK = 0.01
@@ -114,6 +114,7 @@ class SupervisorNode(Node):
         self._gas_applied = 0.0
         self._gas_future = None
         self._sent_at = None
+        self._commanded = set()
         self._records = deque()
         self._started = False
         self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
@@ -203,7 +204,7 @@ class SupervisorNode(Node):
         self.resyncs[reason.replace(' ', '_')] += 1
         self.get_logger().error(f'{reason}: cycle {self.sup.cycle + 1} skipped, '
                                 'resynchronising')
-        self.sup.resync(reason, self._truth_n or 0)
+        self.sup.resync(reason, None if reason == 'plant restarted' else self._truth_n or 0)
         self._records.clear()
         self._sent_at = None
         self._started = False
@@ -220,11 +221,16 @@ class SupervisorNode(Node):
             self._plant_restarted = False
             return self._resync('plant restarted')
         if sup.waiting is not None:
+            if self._controllers() - self._commanded:
+                # a new controller (a restart) never got the valve command; a killed
+                # one stays in discovery until its lease ends, a stopped one leaves
+                return self._resync('controller restarted')
             if self.count_publishers(EVENT_RECORD.topic) == 0:
                 return self._resync('controller lost')
             if self._sent_at and time.monotonic() - self._sent_at > self.params['record_timeout']:
                 self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
-                sup.skip('timeout')
+                sup.resync('timeout', self._truth_n if self._truth_n is not None
+                           else sup.last_n or 0)
                 self._sent_at = None
                 self._cycle_done()
             return
@@ -275,11 +281,12 @@ class SupervisorNode(Node):
         sup = self.sup
         event = sup.next_event
         if self.truth and self.truth[-1][1] == event:
-            # e.g. resumed after the controller finished the cycle that was in flight
-            sup.skip_next('valve already there')
-            self.get_logger().warning(f'cycle {sup.cycle}: the valve is already '
-                                      f"{'open' if event < 0 else 'closed'}, skipped")
-            return self._cycle_done()
+            # the valve moved without us (resumed after the controller finished the
+            # cycle in flight) or not at all (a lost command): the other way, then
+            event = sup.next_event = -event
+            self.get_logger().warning(f'cycle {sup.cycle + 1}: the valve is already '
+                                      f"{'closed' if event < 0 else 'open'}; it "
+                                      f"{'opens' if event < 0 else 'closes'} instead")
         try:
             ff = sup.feedforward(event)
         except ValueError as err:
@@ -289,8 +296,14 @@ class SupervisorNode(Node):
             self._ff.publish(FEEDFORWARD.pack((float(sup.cycle), float(event)),
                                               [(u,) for u in ff[0]], [(y,) for y in ff[1]]))
         cycle, event, n_start = sup.next_command()
+        self._commanded = self._controllers()
         self._valve.publish(VALVE_COMMAND.pack((float(cycle), float(event), float(n_start))))
         self._sent_at = time.monotonic()
+
+    def _controllers(self):
+        """Endpoint ids of the event-record publishers (the controllers) now."""
+        infos = self.get_publishers_info_by_topic(EVENT_RECORD.topic)
+        return {bytes(i.endpoint_gid) for i in infos}
 
     def _publish_metrics(self, m):
         self._metrics.publish(CYCLE_METRICS.pack([_wire(m[f]) for f in METRIC_FIELDS]))

@@ -129,11 +129,13 @@ class Supervisor:
         self.waiting = None
 
     def resync(self, reason, n_now):
-        """The plant restarted (its samples count from 0 again) or the controller
-        did: the awaited cycle is skipped, the next release is ``dwell`` samples
-        after the plant's sample ``n_now``."""
+        """The awaited cycle is lost (no record, the controller or the plant
+        restarted): skip it; the next release is ``dwell`` samples after the
+        plant's sample ``n_now``, or at sample 0 when the plant is new (``n_now``
+        None, or 0): its first event releases at t = 0 like a run's first one,
+        before a released armature (``initial_hold_voltage`` 0) falls."""
         self.skip(reason)
-        self.last_n = int(n_now)
+        self.last_n = int(n_now) if n_now else None
 
     def skip(self, reason):
         """The awaited record did not come: log it as skipped and go on."""
@@ -141,11 +143,6 @@ class Supervisor:
             self.skipped.append(self.waiting + (reason,))
             self._advance(self.waiting[1])
             self.waiting = None
-
-    def skip_next(self, reason):
-        """Skip the next event without commanding it (the valve is already there)."""
-        self.skipped.append((self.cycle, self.next_event, reason))
-        self._advance(self.next_event)
 
     def _advance(self, event):
         self.cycle += 1

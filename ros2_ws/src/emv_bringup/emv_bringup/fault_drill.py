@@ -1,0 +1,461 @@
+"""``fault_drill [SCENARIO ...]``: the graph survives each fault of issue 8, measured.
+
+Every scenario starts plant, controller and ILC supervisor (and, where it
+matters, the recorder) as their own processes on a private ROS_DOMAIN_ID,
+injects one fault, waits for the run to finish and checks what the graph
+did against what it must do.  An in-process ``fault_drill`` node watches
+/emv/cycle_metrics, /emv/feedforward and /diagnostics, and is the relay or
+the rogue publisher where a scenario needs one.  Prints one table:
+scenario, outcome, data lost, time to recover; ``--json`` writes it too.
+
+The tests (tests/test_faults.py) run the same scenarios.
+"""
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import namedtuple
+from pathlib import Path
+
+import rclpy
+from ament_index_python.packages import get_package_prefix, get_package_share_directory
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Float64MultiArray
+
+from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
+                                FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
+
+__all__ = ['Graph', 'Result', 'SCENARIOS', 'main', 'run_scenario']
+
+#: one row of the drill's table; ``problems`` lists every check that failed
+Result = namedtuple('Result', 'scenario outcome lost recovery detail problems')
+
+_RAW = '/emv/measurement_raw'   # the plant's measurement, remapped, for the lossy relay
+
+
+def node_command(pkg, exe):
+    """argv of a node executable: ``ros2 run`` where a ros2 CLI exists, else the installed one."""
+    if shutil.which('ros2'):
+        return ['ros2', 'run', pkg, exe]
+    return [os.path.join(get_package_prefix(pkg), 'lib', pkg, exe)]
+
+
+class Monitor(Node):
+    """The drill's own node: watches the run; relay and rogue publisher on request."""
+
+    def __init__(self, context, drop_every=0, duplicate_every=0):
+        super().__init__('fault_drill', context=context)
+        self.metrics, self.feedforwards, self.health = [], [], {}
+        self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic, lambda m: self.metrics.append(
+            (time.monotonic(), dict(zip(CYCLE_METRICS.fields, m.data)))), EMV_QOS)
+        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, lambda m: self.feedforwards.append(
+            (time.monotonic(), FEEDFORWARD.unpack(m))), EMV_QOS)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics, 10)
+        self.rogue = self.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
+        self.clock = self.create_publisher(Clock, CLOCK, 10)
+        self.relayed = {'forwarded': 0, 'dropped': 0, 'duplicated': 0}
+        if drop_every or duplicate_every:
+            self._every = (drop_every, duplicate_every)
+            self._out = self.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
+            self.create_subscription(Float64MultiArray, _RAW, self._relay, EMV_QOS)
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            self.health[status.hardware_id] = {kv.key: kv.value for kv in status.values}
+
+    def _relay(self, msg):
+        drop, dup = self._every
+        k = self.relayed['forwarded'] + self.relayed['dropped']
+        if drop and k % drop == drop - 1:
+            self.relayed['dropped'] += 1
+            return
+        self.relayed['forwarded'] += 1
+        self._out.publish(msg)
+        if dup and k % dup == dup - 1:
+            self.relayed['duplicated'] += 1
+            self._out.publish(msg)
+
+    def counter(self, node, key):
+        """A number from ``node``'s last /diagnostics report (0 if not reported)."""
+        return float(self.health.get(node, {}).get(key, 0))
+
+
+class Graph:
+    """plant, controller, supervisor (, recorder) processes plus the Monitor."""
+
+    def __init__(self, out, domain, cycles=10, recorder=False, sim_time=False, plant_args=(),
+                 model='hoffmann2003', **monitor_kwargs):
+        self.out = Path(out)
+        (self.out / 'logs').mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+        config = os.path.join(get_package_share_directory('emv_bringup'), 'config',
+                              f'{model}.yaml')
+        common = ['--ros-args', '--params-file', config] + (
+            ['-p', 'use_sim_time:=true'] if sim_time else [])
+        self.state_file = self.out / 'supervisor_state.json'
+        self.bag = self.out / 'bag'
+        self.cycles = cycles
+        self.nodes = {
+            'plant': node_command('emv_plant', 'plant_node') + common + list(plant_args),
+            'controller': node_command('emv_controller', 'controller_node') + common,
+            'supervisor': node_command('emv_ilc', 'ilc_supervisor') + common + [
+                '-p', f'cycles:={cycles}', '-p', f'state_file:={self.state_file}'] + (
+                ['-p', 'wait_for_recorder:=recorder'] if recorder else []),
+        }
+        if recorder:
+            self.nodes['recorder'] = node_command('emv_bringup', 'recorder_node') + common + [
+                '-p', f'output:={self.bag}'] + (['-p', 'timestamp:=sim'] if sim_time else [])
+        self.procs, self._starts = {}, {}
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.monitor = Monitor(self.context, **monitor_kwargs)
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.monitor)
+        self._spinning = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self._spinning and self.context.ok():
+            self._executor.spin_once(timeout_sec=0.05)
+
+    def start(self, *names):
+        """Start the named nodes (all, recorder first, when none are named)."""
+        for name in names or sorted(self.nodes, key=lambda n: n != 'recorder'):
+            k = self._starts[name] = self._starts.get(name, 0) + 1
+            log = open(self.out / 'logs' / f'{name}-{k}.log', 'w')   # noqa: SIM115 - the child's
+            self.procs[name] = subprocess.Popen(self.nodes[name], env=self.env, stdout=log,
+                                                stderr=subprocess.STDOUT)
+            log.close()
+
+    def kill(self, name, sig=signal.SIGKILL):
+        """Send ``sig`` to a node and wait for it to end; returns the time (monotonic)."""
+        proc = self.procs[name]
+        t = time.monotonic()
+        proc.send_signal(sig)
+        proc.wait(15)
+        return t
+
+    def wait(self, done, timeout, what):
+        """Wait until ``done()``; raises TimeoutError naming ``what``."""
+        end = time.monotonic() + timeout
+        while not done():
+            if time.monotonic() > end:
+                raise TimeoutError(f'timed out waiting for {what}')
+            time.sleep(0.02)
+
+    def wait_metrics(self, n, timeout=60.0):
+        self.wait(lambda: len(self.monitor.metrics) >= n, timeout, f'{n} cycle metrics')
+
+    def finish(self, timeout=120.0):
+        """Wait for the supervisor to end; its exit report ``{done, cycles, skipped}``."""
+        proc = self.procs['supervisor']
+        proc.wait(timeout)
+        k = self._starts['supervisor']
+        lines = (self.out / 'logs' / f'supervisor-{k}.log').read_text().splitlines()
+        report = next((json.loads(x) for x in reversed(lines) if x.startswith('{')), None)
+        return dict(report or {}, returncode=proc.returncode)
+
+    def close(self):
+        """SIGINT to every node still running (SIGKILL after 10 s), then the Monitor."""
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        self._spinning = False
+        self._thread.join(5)
+        self._executor.shutdown()
+        self.monitor.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _metrics_after(graph, t):
+    return [m for when, m in graph.monitor.metrics if when > t]
+
+
+def _recovery(graph, t):
+    after = [when for when, _ in graph.monitor.metrics if when > t]
+    return after[0] - t if after else None
+
+
+def _finished(graph, report, problems, after=None):
+    if not report.get('done') or report.get('returncode') != 0:
+        problems.append(f'supervisor did not finish its cycles: {report}')
+    missed = [int(m['cycle']) for m in (after or [m for _, m in graph.monitor.metrics])
+              if not m['landed']]
+    if missed:
+        problems.append(f'cycles {missed} missed after the fault')
+
+
+def controller_restart(graph):
+    """The controller is killed mid-run and restarted 0.5 s later."""
+    graph.start()
+    graph.wait_metrics(3)
+    t_kill = graph.kill('controller')
+    time.sleep(0.5)
+    graph.start('controller')
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    skipped = report.get('skipped', [])
+    # a cycle lost with the controller taught nothing: the next one of its
+    # direction gets the same feedforward (learning resumes from the last good one)
+    by_cycle = {int(ff[0][0]): ff for _, ff in graph.monitor.feedforwards}
+    for cycle, event, _ in skipped:
+        nxt = next((by_cycle[c] for c in sorted(by_cycle)
+                    if c > cycle and by_cycle[c][0][1] == event), None)
+        if cycle not in by_cycle or nxt is None or nxt[1:] != by_cycle[cycle][1:]:
+            problems.append(f'event {event:+d} did not resume from its last feedforward')
+    return Result('controller killed, restarted', 'recovered' if not problems else 'FAILED',
+                  f'{len(skipped)} cycle(s)', _recovery(graph, t_kill),
+                  f'skipped {[(c, r) for c, _, r in skipped]}', problems)
+
+
+def supervisor_restart(graph):
+    """The supervisor is killed mid-run and restarted; it resumes from its state file."""
+    graph.start()
+    graph.wait_metrics(3)
+    t_kill = graph.kill('supervisor')
+    state = json.loads(graph.state_file.read_text())
+    time.sleep(0.3)
+    t_up = time.monotonic()
+    graph.start('supervisor')
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    first = next((ff for when, ff in graph.monitor.feedforwards if when > t_up), None)
+    if first is None:
+        problems.append('no feedforward after the restart')
+    else:
+        (_, event), u_pre, y_r = first
+        saved = state['learners'][str(int(event))]
+        if [u for (u,) in u_pre] != saved['u_pre'] or [y for (y,) in y_r] != saved['y_r']:
+            problems.append('the resumed feedforward is not the one in the state file')
+        if saved['cycle'] == 0:
+            problems.append('nothing had been learned before the kill')
+    lost = len(report.get('skipped', [])) - len(state['skipped'])
+    return Result('supervisor killed, resumed from state file',
+                  'recovered' if not problems else 'FAILED', f'{lost} cycle(s)',
+                  _recovery(graph, t_kill), f"resumed at cycle {state['cycle'] + 1}", problems)
+
+
+def plant_restart(graph):
+    """The plant is killed mid-run and restarted (sample 0, valve closed)."""
+    graph.start()
+    graph.wait_metrics(3)
+    t_kill = graph.kill('plant')
+    time.sleep(0.3)
+    graph.start('plant')
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    try:
+        graph.wait(lambda: graph.monitor.counter('controller_node', 'plant_restarts') == 1, 5.0,
+                   'the controller to report the plant restart')
+    except TimeoutError as err:
+        problems.append(str(err))
+    skipped = report.get('skipped', [])
+    return Result('plant killed, restarted', 'recovered' if not problems else 'FAILED',
+                  f'{len(skipped)} cycle(s)', _recovery(graph, t_kill),
+                  f'skipped {[(c, r) for c, _, r in skipped]}', problems)
+
+
+def measurement_faults(graph):
+    """A lossy link: every 211th measurement dropped, every 101st duplicated."""
+    graph.start()
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems)
+    if report.get('skipped'):
+        problems.append(f"cycles skipped: {report['skipped']}")
+    relayed = graph.monitor.relayed
+    if not (relayed['dropped'] and relayed['duplicated']):
+        problems.append(f'the relay injected no faults: {relayed}')
+    graph.wait(lambda: 'plant_node' in graph.monitor.health, 5.0, 'plant diagnostics')
+    rejected = {k: v for k, v in graph.monitor.health['plant_node'].items()
+                if k.startswith('rejected.') and v != '0'}
+    # a duplicate is answered again; the plant has moved on and rejects it as stale
+    if set(rejected) - {'rejected.stale'} or \
+            graph.monitor.counter('plant_node', 'rejected.stale') > relayed['duplicated']:
+        problems.append(f'unexpected rejections {rejected} for {relayed}')
+    return Result('dropped / duplicated measurements', 'recovered' if not problems else 'FAILED',
+                  '0 cycles', None, f"{relayed['dropped']} dropped (re-published), "
+                  f"{relayed['duplicated']} duplicated", problems)
+
+
+def _corrupt_commands():
+    """100 voltage commands no plant may apply, 20 of each kind."""
+    out = []
+    for k in range(20):
+        msgs = [VOLTAGE_COMMAND.pack((float(k), float('nan'), 0.0)),
+                VOLTAGE_COMMAND.pack((float(k), 0.0, float('inf'))),
+                VOLTAGE_COMMAND.pack((k + 0.5, 1.0, 1.0))]
+        wrong_label = VOLTAGE_COMMAND.pack((float(k), 1.0, 1.0))
+        wrong_label.layout.dim[0].label = 'n,u_u,u_l'
+        short = VOLTAGE_COMMAND.message()
+        short.data = [float(k), 1.0]
+        out += msgs + [wrong_label, short]
+    return out
+
+
+def rogue_burst(graph):
+    """A rogue node publishes 100 corrupt voltage commands mid-run."""
+    graph.start()
+    graph.wait_metrics(2)
+    graph.wait(lambda: graph.monitor.rogue.get_subscription_count() > 0, 5.0, 'the plant')
+    for msg in _corrupt_commands():
+        graph.monitor.rogue.publish(msg)
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems)
+    total = 0.0
+    try:
+        def rejected():
+            h = graph.monitor.health.get('plant_node', {})
+            return sum(float(v) for k, v in h.items() if k.startswith('rejected.'))
+        graph.wait(lambda: rejected() >= 100, 5.0, 'the plant to report 100 rejections')
+        total = rejected()
+    except TimeoutError as err:
+        problems.append(str(err))
+    if total != 100:
+        problems.append(f'the plant rejected {total:.0f} of the 100 corrupt commands')
+    return Result('100 corrupt voltage commands', 'rejected all' if not problems else 'FAILED',
+                  '0 cycles', None, f'{total:.0f} rejected by the plant', problems)
+
+
+def clock_jump(graph):
+    """Sim time on every node; /clock jumps 1000 s ahead and back to 0 mid-run."""
+    graph.start()
+    graph.wait_metrics(3)
+    t_jump = time.monotonic()
+    for sec in (1000, 0):
+        msg = Clock()
+        msg.clock.sec = sec
+        graph.monitor.clock.publish(msg)
+        time.sleep(0.05)
+    report = graph.finish()
+    graph.kill('recorder', signal.SIGINT)
+    problems = []
+    _finished(graph, report, problems, _metrics_after(graph, t_jump))
+    counts = _bag_counts(graph.bag)
+    for topic in (EVENT_RECORD.topic, CYCLE_METRICS.topic):
+        if counts.get(topic) != graph.cycles:
+            problems.append(f'{topic}: {counts.get(topic)} in the bag, {graph.cycles} published')
+    return Result('sim-time clock jumps', 'unaffected' if not problems else 'FAILED',
+                  f'{graph.cycles * 2 - sum(counts.get(t, 0) for t in (EVENT_RECORD.topic, CYCLE_METRICS.topic))} messages',
+                  None, 'timers on the steady clock; bag complete', problems)
+
+
+def recorder_kill(graph):
+    """The recorder is SIGKILLed mid-run; bag_recover rebuilds a bag from what it left."""
+    from emv_bringup.recover import recover
+    graph.start()
+    graph.wait_metrics(graph.cycles - 5)
+    graph.kill('recorder')
+    report = graph.finish()
+    problems = []
+    _finished(graph, report, problems)
+    counts = recover(graph.bag, graph.out / 'recovered')
+    got = _bag_counts(graph.out / 'recovered')
+    if got != counts:
+        problems.append(f'recovered bag reads {got}, wrote {counts}')
+    kept = got.get(CYCLE_METRICS.topic, 0)
+    if not 0 < kept < graph.cycles - 5:
+        problems.append(f'{kept} cycle metrics recovered: expected some, and not those of '
+                        'the open chunk')
+    return Result('recorder SIGKILLed mid-run', 'recovered bag' if not problems else 'FAILED',
+                  f'the open chunk ({graph.cycles - 5 - kept} cycles)', None,
+                  f'bag_recover: {sum(counts.values())} messages, {kept} cycles', problems)
+
+
+def _bag_counts(bag):
+    from rosbags.highlevel import AnyReader
+    with AnyReader([Path(bag)]) as reader:
+        out = {}
+        for c in reader.connections:
+            out[c.topic] = out.get(c.topic, 0) + c.msgcount
+        return out
+
+
+#: name -> (scenario, Graph options)
+SCENARIOS = {
+    'controller_restart': (controller_restart, {}),
+    'supervisor_restart': (supervisor_restart, {}),
+    'plant_restart': (plant_restart, {}),
+    'measurement_faults': (measurement_faults, {
+        'plant_args': ['-r', f'{MEASUREMENT.topic}:={_RAW}', '-p', 'republish_period:=0.02'],
+        'drop_every': 211, 'duplicate_every': 101}),
+    'rogue_burst': (rogue_burst, {}),
+    'clock_jump': (clock_jump, {'recorder': True, 'sim_time': True}),
+    'recorder_kill': (recorder_kill, {'recorder': True, 'cycles': 40}),
+}
+
+
+def run_scenario(name, out, domain, cycles=10):
+    """Run one scenario in ``out`` on ``domain``; its :class:`Result`."""
+    scenario, options = SCENARIOS[name]
+    options = dict({'cycles': cycles}, **options)
+    graph = Graph(out, domain, **options)
+    try:
+        return scenario(graph)
+    except (TimeoutError, subprocess.TimeoutExpired) as err:
+        return Result(name, 'FAILED', '?', None, str(err), [str(err)])
+    finally:
+        graph.close()
+
+
+def table(results):
+    """The drill's table as text lines."""
+    rows = [('scenario', 'outcome', 'data lost', 'time to recover', 'detail')]
+    for r in results:
+        rows.append((r.scenario, r.outcome, r.lost,
+                     '-' if r.recovery is None else f'{r.recovery:.2f} s', r.detail))
+    widths = [max(len(str(row[i])) for row in rows) for i in range(4)]
+    return [' | '.join(str(c).ljust(w) for c, w in zip(row, widths + [0])) for row in rows]
+
+
+def main(argv=None):
+    """Entry point of the ``fault_drill`` executable."""
+    ap = argparse.ArgumentParser(prog='fault_drill', description=__doc__.split('\n')[0])
+    ap.add_argument('scenarios', nargs='*', help=f"default: all of {', '.join(SCENARIOS)}")
+    ap.add_argument('--out', default='out/fault_drill', help='logs, state files and bags')
+    ap.add_argument('--cycles', type=int, default=10, help='valve cycles per scenario')
+    ap.add_argument('--json', help='also write the table to this JSON file')
+    a = ap.parse_args(argv)
+    unknown = set(a.scenarios) - set(SCENARIOS)
+    if unknown:
+        ap.error(f'unknown scenario(s) {sorted(unknown)}; choose from {list(SCENARIOS)}')
+    base = int(os.environ.get('ROS_DOMAIN_ID', '0')) or 150
+    results = []
+    for k, name in enumerate(a.scenarios or SCENARIOS):
+        out = Path(a.out) / name
+        if out.exists():
+            shutil.rmtree(out)
+        print(f'fault_drill: {name} ...', flush=True)
+        r = run_scenario(name, out, base + k, a.cycles)
+        results.append(r)
+        print(f'  {r.outcome}: {r.detail}' + ''.join(f'\n  problem: {p}' for p in r.problems),
+              flush=True)
+    print('\n'.join(table(results)))
+    if a.json:
+        Path(a.json).write_text(json.dumps([r._asdict() for r in results], indent=1))
+    return 0 if not any(r.problems for r in results) else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
