@@ -113,3 +113,33 @@ def test_gas_force_scenario_steps_the_plant_parameter(ros_context):
     spin_until(ex, lambda: sup.sup.done)
     assert plant.plant.sim.gas_force_peak == pytest.approx(-4.0)
     assert [r['gas_force_peak'] for r in sup.sup.results] == [0.0, 0.0, -2.0, -2.0, -4.0]
+
+
+def test_without_truth_topics_figures_come_from_the_sensors(ros_context):
+    """plant_truth:=false (a driver node, no simulator topics): the supervisor
+    runs on /emv/measurement and the event records alone."""
+    from emv_controller.controller_node import ControllerNode
+    plant = PlantNode(context=ros_context, cli_args=[
+        '--ros-args', '-r', f'{PLANT_TRUTH.topic}:=/hidden/truth',
+        '-r', f'{PLANT_CONTACT.topic}:=/hidden/contact'])
+    controller = ControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('wait_for_supervisor', value=True)])
+    sup = SupervisorNode(learners={}, context=ros_context, parameter_overrides=[
+        Parameter('cycles', value=2), Parameter('plant_truth', value=False)])
+    truth = []
+    watcher = Node('watcher', context=ros_context)
+    watcher.create_subscription(Float64MultiArray, '/hidden/contact',
+                                lambda m: truth.append(PLANT_CONTACT.unpack(m)), EMV_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (plant, controller, sup, watcher):
+        ex.add_node(n)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [r['event'] for r in sup.sup.results] == ['open', 'close']
+    for r in sup.sup.results:
+        seat = -1 if r['event'] == 'open' else 1
+        assert r['landed'] and any(c[2] == seat for c in truth)   # it did land there
+        # seen by the sensor: towards the seat the plant reports, within the
+        # stroke's speeds; travel from leaving 0.2 mm off the seat, so a little
+        # shorter than the 3.5-4 ms of the papers
+        assert r['contact_velocity'] * seat > 0.0 and abs(r['contact_velocity']) < 5.0
+        assert 2.5e-3 < r['travel_time'] < 4.5e-3

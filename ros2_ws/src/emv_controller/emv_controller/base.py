@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 __all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample', 'float_rows',
-           'hold_voltage', 'landed']
+           'hold_voltage', 'landed', 'seat_of']
 
 #: one sensor sample: k = samples since release, t = plant time (s);
 #: phi_l / phi_u may be NaN where the bench has no flux sensor
@@ -49,6 +49,12 @@ def float_rows(m):
 def landed(y, y_seat):
     """True when position ``y`` is within 10 um of the lower seat (seed 000 Sec. IV)."""
     return y + y_seat < LANDED_GAP
+
+
+def seat_of(y, y_seat, tolerance=2.0e-4):
+    """+1 / -1 when position ``y`` is within ``tolerance`` (m) of the upper / lower
+    seat, 0 in between (a restarted node's guess of where the armature sits)."""
+    return 1 if y > y_seat - tolerance else -1 if y < tolerance - y_seat else 0
 
 
 def hold_voltage(model, margin=1.5):

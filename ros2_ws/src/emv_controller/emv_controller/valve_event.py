@@ -11,7 +11,7 @@ of the next event of that direction, never inside one.
 
 import math
 
-from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage
+from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage, seat_of
 
 __all__ = ['EventRecord', 'ValveEventRunner', 'WrongState']
 
@@ -109,8 +109,7 @@ class ValveEventRunner:
         ``tolerance`` m of a seat; 0 = in flight, nothing held).  Returns the
         aborted record or None."""
         record = self.abort()
-        y_seat = self.core.model.y_seat
-        self.seat = 1 if y > y_seat - tolerance else -1 if y < tolerance - y_seat else 0
+        self.seat = seat_of(y, self.core.model.y_seat, tolerance)
         if self.seat:
             self.last_event = self.seat
         return record

@@ -23,14 +23,15 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
+from emv_controller.base import seat_of
 from emv_controller.registry import CONTROLLERS
-from emv_ilc.metrics import METRIC_FIELDS
+from emv_ilc.metrics import METRIC_FIELDS, measured_impact
 from emv_ilc.supervisor import Supervisor
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
-from emv_plant.models import MODELS
+from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 
@@ -65,6 +66,9 @@ PARAMETERS = (
          'node whose gas_force_peak parameter the scenario sets (simulator only)'),
     Spec('wait_for_recorder', '', 'node name, or empty', lambda x: isinstance(x, str),
          'before the first event, wait until this node subscribes to every topic of the graph'),
+    Spec('plant_truth', True, 'true | false', one_of(True, False),
+         'true: a simulator (figures from /emv/plant_truth and /emv/plant_contact); false: '
+         'real hardware (from /emv/measurement and the event records; no impact velocity)'),
     Spec('state_file', '', 'file path, or empty', lambda x: isinstance(x, str),
          'written atomically after every cycle; if it exists at start-up the run resumes '
          'from it (schedule and learned feedforward)'),
@@ -121,9 +125,15 @@ class SupervisorNode(Node):
         self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
         self._metrics = self.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
         self.create_subscription(Float64MultiArray, EVENT_RECORD.topic, self._on_record, EMV_QOS)
-        self.create_subscription(Float64MultiArray, PLANT_CONTACT.topic, self._on_contact,
-                                 EMV_QOS)
-        self.create_subscription(Float64MultiArray, PLANT_TRUTH.topic, self._on_truth, EMV_QOS)
+        if p['plant_truth']:
+            self.create_subscription(Float64MultiArray, PLANT_CONTACT.topic, self._on_contact,
+                                     EMV_QOS)
+            self.create_subscription(Float64MultiArray, PLANT_TRUTH.topic, self._on_truth,
+                                     EMV_QOS)
+        else:   # the armature's seat as the sensors tell it
+            self._y_seat = make_model(p['model']).y_seat
+            self.create_subscription(Float64MultiArray, MEASUREMENT.topic, self._on_measurement,
+                                     EMV_QOS)
         self._plant_params = AsyncParameterClient(self, p['plant_node'])
         wall_timer(self, _TICK, self._on_tick)
         self.diagnostics = attach_diagnostics(self, self.status)
@@ -169,13 +179,26 @@ class SupervisorNode(Node):
             d = PLANT_TRUTH.unpack(msg)
         except FieldError as err:
             return self._reject(err.cause, f'truth message: {err}')
-        n = d[PLANT_TRUTH.i_n]
+        self._on_sample(d[PLANT_TRUTH.i_n], d[PLANT_TRUTH.i_t], d[PLANT_TRUTH.i_seat])
+
+    def _on_measurement(self, msg):
+        try:
+            m = MEASUREMENT.unpack(msg, finite=False)
+        except FieldError as err:
+            return self._reject(err.cause, f'measurement: {err}')
+        n, t, y = m[MEASUREMENT.i_n], m[MEASUREMENT.i_t], m[MEASUREMENT.i_y]
+        if not (math.isfinite(n) and math.isfinite(t) and math.isfinite(y)):
+            return self._reject('non_finite', f'measurement {m}')
+        self._on_sample(n, t, seat_of(y, self._y_seat))
+
+    def _on_sample(self, n, t, seat):
+        """Plant sample ``n`` at time ``t`` with the armature on ``seat`` (0 in flight)."""
         if self._truth_n is not None and n < self._truth_n:
             self._plant_restarted = True   # a new plant counts from sample 0 again
             self.truth.clear()
             self.contacts.clear()
         self._truth_n = n
-        self.truth.append((d[PLANT_TRUTH.i_t], d[PLANT_TRUTH.i_seat]))
+        self.truth.append((t, seat))
 
     def _on_record(self, msg):
         try:
@@ -186,7 +209,9 @@ class SupervisorNode(Node):
         self._records.append((time.monotonic(), header, rows))
 
     def _ingest(self, header, rows):
-        m = self.sup.record(header, rows, list(self.contacts), list(self.truth))
+        contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
+            header, rows, self._y_seat)
+        m = self.sup.record(header, rows, contacts, list(self.truth))
         if m is None:
             return self._reject('unexpected_record', f'cycle {header[0]:.0f}, event '
                                 f'{header[1]:+.0f} was not awaited')
@@ -254,7 +279,9 @@ class SupervisorNode(Node):
         the run is missed."""
         if self._valve.get_subscription_count() == 0 or self._ff.get_subscription_count() == 0:
             return False
-        for topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic):
+        plant = (PLANT_CONTACT.topic, PLANT_TRUTH.topic) if self.params['plant_truth'] else (
+            MEASUREMENT.topic,)
+        for topic in (EVENT_RECORD.topic,) + plant:
             if self.count_publishers(topic) == 0:
                 return False
         if not self.truth:
@@ -262,6 +289,9 @@ class SupervisorNode(Node):
         recorder = self.params['wait_for_recorder']
         if recorder:
             for topic in _GRAPH_TOPICS:
+                if topic in (PLANT_CONTACT.topic, PLANT_TRUTH.topic) and \
+                        not self.params['plant_truth']:
+                    continue
                 subs = self.get_subscriptions_info_by_topic(topic)
                 if not any(info.node_name == recorder for info in subs):
                     return False

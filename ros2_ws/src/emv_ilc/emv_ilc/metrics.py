@@ -3,14 +3,16 @@
 From the event record of the controller (wire coordinates), the plant's
 contacts (/emv/plant_contact) and the instant the armature left its seat
 (from /emv/plant_truth).  On hardware, where no truth topics exist, the
-impact and travel fields are None and the rest still holds.
+impact comes from the position sensor (:func:`measured_impact`) and the
+leaving instant from the measured seat.
 """
 
 import math
 
+from emv_controller.base import LANDED_GAP
 from emv_plant.contract import CYCLE_METRICS, EVENT_RECORD
 
-__all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time']
+__all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time', 'measured_impact']
 
 S = EVENT_RECORD.samples
 H = EVENT_RECORD.header
@@ -36,6 +38,21 @@ def leave_time(truth, origin, t_from):
         elif seat == 0 and last_seated is not None:
             return last_seated
     return None
+
+
+def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
+    """``[(t, v, seat)]`` of the event's impact as the position sensor saw it, or ``[]``.
+
+    Without a simulator's /emv/plant_contact (real hardware): the first sample
+    within ``gap`` of the target seat, and the velocity of the step into it
+    (sample resolution, sensor noise included).
+    """
+    event = int(header[H.i_event])
+    for prev, row in zip(rows, rows[1:]):
+        if event * row[S.i_y] >= y_seat - gap:
+            dt = row[S.i_t] - prev[S.i_t]
+            return [(row[S.i_t], (row[S.i_y] - prev[S.i_y]) / dt, event)] if dt > 0 else []
+    return []
 
 
 def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_force_peak=0.0):
