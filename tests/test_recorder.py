@@ -309,17 +309,22 @@ def test_latched_and_mixed_reliability_topics(ros_context, tmp_path):
     assert qos['/latched'].durability.name == 'TRANSIENT_LOCAL'
 
 
+def start_recorder(context, bag, **popen):
+    """recorder_node from the sources as a process on ``context``'s domain."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(context.get_domain_id()),
+               PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
+                                           os.environ.get('PYTHONPATH', '')]))
+    return subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
+                             '-p', f'output:={bag}',
+                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
+                             '-p', 'discovery_period:=0.05'], env=env, **popen)
+
+
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_subprocess_signal_leaves_a_complete_bag(ros_context, tmp_path, sig):
     bag = tmp_path / 'bag'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
-               PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
-                                           os.environ.get('PYTHONPATH', '')]))
-    proc = subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
-                             '-p', f'output:={bag}',
-                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
-                             '-p', 'discovery_period:=0.05'],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = start_recorder(ros_context, bag, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True)
     pub = Publisher(ros_context)
     try:
         pub.wait_matched()
@@ -345,14 +350,8 @@ def test_sigkill_loses_only_the_open_chunk_and_recovers(ros_context, tmp_path):
     from mcap.stream_reader import StreamReader
     from emv_bringup.recover import recover
     bag = tmp_path / 'bag'
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()),
-               PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
-                                           os.environ.get('PYTHONPATH', '')]))
-    proc = subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
-                             '-p', f'output:={bag}',
-                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
-                             '-p', 'discovery_period:=0.05'],
-                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_recorder(ros_context, bag, stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL)
     pub = Publisher(ros_context)
     n = 3 * N                       # about 3 MiB: a few chunks closed, one open
     try:

@@ -202,16 +202,25 @@ def _finished(graph, report, problems, after=None):
         problems.append(f'cycles {missed} missed after the fault')
 
 
-def controller_restart(graph):
-    """The controller is killed mid-run and restarted 0.5 s later."""
+def _kill_and_restart(graph, name, pause, while_down=lambda: None):
+    """Kill ``name`` after 3 cycles, call ``while_down()``, restart it ``pause`` s
+    later and let the run finish: ``(t_kill, t_up, report, problems, down)``."""
     graph.start()
     graph.wait_metrics(3)
-    t_kill = graph.kill('controller')
-    time.sleep(0.5)
-    graph.start('controller')
+    t_kill = graph.kill(name)
+    down = while_down()
+    time.sleep(pause)
+    t_up = time.monotonic()
+    graph.start(name)
     report = graph.finish()
     problems = []
     _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    return t_kill, t_up, report, problems, down
+
+
+def controller_restart(graph):
+    """The controller is killed mid-run and restarted 0.5 s later."""
+    t_kill, _, report, problems, _ = _kill_and_restart(graph, 'controller', 0.5)
     skipped = report.get('skipped', [])
     # a cycle lost with the controller taught nothing: the next one of its
     # direction gets the same feedforward (learning resumes from the last good one)
@@ -228,16 +237,8 @@ def controller_restart(graph):
 
 def supervisor_restart(graph):
     """The supervisor is killed mid-run and restarted; it resumes from its state file."""
-    graph.start()
-    graph.wait_metrics(3)
-    t_kill = graph.kill('supervisor')
-    state = json.loads(graph.state_file.read_text())
-    time.sleep(0.3)
-    t_up = time.monotonic()
-    graph.start('supervisor')
-    report = graph.finish()
-    problems = []
-    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    t_kill, t_up, report, problems, state = _kill_and_restart(
+        graph, 'supervisor', 0.3, lambda: json.loads(graph.state_file.read_text()))
     first = next((ff for when, ff in graph.monitor.feedforwards if when > t_up), None)
     if first is None:
         problems.append('no feedforward after the restart')
@@ -256,14 +257,7 @@ def supervisor_restart(graph):
 
 def plant_restart(graph):
     """The plant is killed mid-run and restarted (sample 0, valve closed)."""
-    graph.start()
-    graph.wait_metrics(3)
-    t_kill = graph.kill('plant')
-    time.sleep(0.3)
-    graph.start('plant')
-    report = graph.finish()
-    problems = []
-    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    t_kill, _, report, problems, _ = _kill_and_restart(graph, 'plant', 0.3)
     try:
         graph.wait(lambda: graph.monitor.counter('controller_node', 'plant_restarts') == 1, 5.0,
                    'the controller to report the plant restart')
