@@ -23,10 +23,11 @@ import numpy as np
 import pytest
 from scipy.special import lambertw
 
-from emv_controller.base import Feedforward
+from emv_controller.base import Feedforward, Sample
 from emv_controller.closed_loop import simulate_event
 from emv_controller.flatness import PAPER_GAINS, FlatMap, FlatnessController, design_trajectory
 from emv_plant.models import make_model
+from emv_plant.simulator import Simulator
 
 M = make_model('chung2007')
 FLAT = FlatMap(M)
@@ -237,6 +238,31 @@ def test_lands_softly_with_ewma_acceleration_at_50khz():
     res = simulate_event(c, M, sample_time=PAPER_T, samples=300, settle=25)
     _report('flatness 50 kHz, EWMA acceleration', res)
     _assert_soft_landing(res, c)
+
+
+def test_sec_v_perturbed_start_lands_at_or_below_0_1_m_s(core):
+    """Sec. V: end-control started at x(t0) = 2.53 mm, v(t0) = 2.58 m/s (the plan:
+    2.55 mm and its v0, 8.9 A) still lands at or below 0.1 m/s.
+
+    Holds for this core at 10 kHz (its v0 is the preset's 2.63 m/s).  Not so
+    on this model with the paper's own combination (Sec. V gains at 50 kHz,
+    or v0 = 2.59 m/s at 10 kHz): 0.15-0.19 m/s from the same start.
+    """
+    sim = Simulator(M, 1.0e-4, 'closed')
+    sim.state = [-2.53e-3, -2.58, 8.9, 0.0]     # wire frame: y, v, i_l, i_u (chung2007)
+    sim.seat = 0
+    core.start()
+    core.filter.reset(2.53e-3, 2.58)            # catch frame, converged like the paper's
+    contact = None
+    for k in range(100):
+        s = sim.state
+        (i_l, i_u), (phi_l, phi_u) = M.currents(s), M.fluxes(s)
+        u = core.update(Sample(k, sim.t, s[0], i_l, i_u, phi_l, phi_u))
+        hits = [c for c in sim.step(*u) if c.seat == -1]
+        contact = contact or (hits[0] if hits else None)
+    assert contact is not None and abs(contact.v) <= 0.1
+    assert core.phase == 'landed' and sim.seat == -1
+    assert contact.t < 4.0e-3 - 1.45e-3 / 2.58                # inside the 4 ms travel
 
 
 def test_closing_mirrors_opening(core, landing):

@@ -352,10 +352,10 @@ class VelocityFilter:
         self.alpha, self.ts = float(alpha), float(sample_time)
         self.reset(0.0)
 
-    def reset(self, x):
-        """At rest at ``x``, no force."""
-        self.pred = (float(x), 0.0, 0.0)
-        self.x, self.v, self.d, self.acc, self._f = float(x), 0.0, 0.0, 0.0, 0.0
+    def reset(self, x, v=0.0):
+        """At ``x`` with velocity ``v`` (default at rest), no force."""
+        self.pred = (float(x), float(v), 0.0)
+        self.x, self.v, self.d, self.acc, self._f = float(x), float(v), 0.0, 0.0, 0.0
 
     def update(self, x_meas, force):
         """Filter ``x_meas`` with ``force`` (N) the magnetic force at this sample;
