@@ -20,5 +20,7 @@ setup(
     maintainer_email='dev@emv-bench.local',
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    entry_points={'console_scripts': ['plant_node = emv_plant.plant_node:main']},
+    entry_points={'console_scripts': ['plant_node = emv_plant.plant_node:main',
+                                      'driver_node = emv_plant.driver_node:main',
+                                      'fake_device = emv_plant.fake_device:main']},
 )

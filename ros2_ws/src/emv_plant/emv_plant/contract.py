@@ -11,9 +11,9 @@ import math
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-__all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMV_QOS', 'EVENT_RECORD', 'FEEDFORWARD',
-           'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH', 'SegmentedLayout', 'VALVE_COMMAND',
-           'VOLTAGE_COMMAND']
+__all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMERGENCY_STOP', 'EMV_QOS', 'EVENT_RECORD',
+           'FEEDFORWARD', 'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH',
+           'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
 
 #: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
 EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -22,6 +22,9 @@ EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPoli
 CLOCK = '/clock'
 #: every node's health, diagnostic_msgs/msg/DiagnosticArray (the ROS convention)
 DIAGNOSTICS = '/diagnostics'
+#: std_msgs/msg/Bool to driver_node: true latches the emergency stop (coils off
+#: until the driver restarts); the graph's own topic, not in CONTRACT.md
+EMERGENCY_STOP = '/emv/emergency_stop'
 
 
 class FieldError(ValueError):

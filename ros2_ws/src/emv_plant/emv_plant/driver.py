@@ -1,0 +1,339 @@
+"""The real bench behind driver_node, free of ROS: PWM outputs, IIO inputs,
+calibration, flux reconstruction and the safety layer, on the wall clock.
+
+Per sample (:meth:`Driver.tick`): read the ADC channels, calibrate, check the
+safety limits, re-apply the held command with the newly measured supply, and
+return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of CONTRACT.md
+(``t = n * sample_time``; NaN for flux that is not measured).  The caller
+(driver_node's sampling thread) supplies the wall-clock instants.  Flux is
+reconstructed from the measured current and position through the model's
+static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
+channels, or absent.  A command (:meth:`Driver.command`) is applied at once
+and held: duty = ``|u|`` / measured supply, clipped to ``max_duty``; a
+negative voltage needs a direction line (H-bridge) and is otherwise applied
+as 0 V (counted).
+"""
+
+import math
+import os
+from collections import Counter, deque
+
+from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
+from emv_plant.gpio import BACKENDS, make_line
+from emv_plant.iio import BufferedAdc, SysfsAdc
+from emv_plant.models import MODELS, make_model
+from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+from emv_plant.plant import Rejected, check_command
+from emv_plant.pwm import POLARITIES, PwmChannel
+from emv_plant.safety import Safety
+from emv_plant.sysfs import write_attr
+
+__all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'Timing', 'check']
+
+FLUX_SOURCES = ('reconstructed', 'search_coil', 'none')
+_LATENCY_WINDOW = 256   # samples a command may lag its measurement and still be timed
+
+
+def _int_in(lo, hi):
+    return lambda x: type(x) is int and lo <= x <= hi
+
+
+PARAMETERS = (
+    Spec('root', '/', 'an existing folder', lambda x: isinstance(x, str) and os.path.isdir(x),
+         'prefix of /sys and /dev (a fake tree in tests)'),
+    Spec('calibration_file', '', 'path of a calibration YAML',
+         lambda x: isinstance(x, str) and x != '', 'ADC channels and their calibration'),
+    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
+         'actuator model: flux map (seed 002 Eq. 19 / seed 003 Eq. 20) and default supply'),
+    Spec('sample_time', 1.0e-3, '[1e-4, 0.01] s', finite(1.0e-4, 0.01),
+         'period of the measurement timer (wall clock)'),
+    Spec('mode', 'realtime', 'realtime', one_of('realtime'),
+         'a driver runs on the wall clock only'),
+    Spec('adc', 'sysfs', 'sysfs | buffered', one_of('sysfs', 'buffered'),
+         'IIO access: in_voltageY_raw per sample, or the /dev/iio:deviceX buffer'),
+    Spec('adc_buffer_length', 64, 'integer in [2, 65536]', _int_in(2, 65536),
+         'buffered: scans the kernel buffer holds'),
+    Spec('pwm_chip', 0, 'integer >= 0', _int_in(0, 1 << 16), 'pwmchipN'),
+    Spec('pwm_channel_l', 0, 'integer >= 0', _int_in(0, 1 << 16), 'PWM channel of the lower coil'),
+    Spec('pwm_channel_u', 1, 'integer >= 0', _int_in(0, 1 << 16), 'PWM channel of the upper coil'),
+    Spec('pwm_period', 50000, 'integer in [100, 1e9] ns', _int_in(100, 10 ** 9),
+         'PWM period (ns); 50000 = 20 kHz'),
+    Spec('pwm_polarity', 'normal', ' | '.join(POLARITIES), one_of(*POLARITIES),
+         'PWM output polarity'),
+    Spec('max_duty', 1.0, '[0, 1]', finite(0.0, 1.0), 'duty cycles are clipped to this'),
+    Spec('direction', 'none', ' | '.join(BACKENDS), one_of(*BACKENDS),
+         'H-bridge direction lines: none (negative commands give 0 V), sysfs GPIO, gpiod'),
+    Spec('direction_line_l', 0, 'integer >= 0', _int_in(0, 1 << 16),
+         'GPIO line: lower coil negative'),
+    Spec('direction_line_u', 1, 'integer >= 0', _int_in(0, 1 << 16),
+         'GPIO line: upper coil negative'),
+    Spec('gpio_chip', '/dev/gpiochip0', 'a /dev path', lambda x: isinstance(x, str) and x != '',
+         'gpiod: the GPIO character device (below root)'),
+    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
+         finite(0.0, 1000.0), 'nominal supply: duty reference when no supply channel'),
+    Spec('voltage_limit', 0.0, '[0, 1000] V, 0 = supply_voltage', finite(0.0, 1000.0),
+         'hard limit of the applied command'),
+    Spec('current_limit', 10.0, '(0, 1000] A', finite(0.0, 1000.0, lo_open=True),
+         'measured coil current beyond this: coils off, latched'),
+    Spec('watchdog_timeout', 0.05, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
+         'no valid command for this long: coils off until the next one'),
+    Spec('supply_min', 0.0, '[0, 1000] V, 0 = half the supply_voltage', finite(0.0, 1000.0),
+         'measured supply below this: coils off'),
+    Spec('flux_source', 'reconstructed', ' | '.join(FLUX_SOURCES), one_of(*FLUX_SOURCES),
+         'phi_l, phi_u: from current and position, search-coil channels, or NaN'),
+    Spec('export_timeout', 2.0, '(0, 60] s', finite(0.0, 60.0, lo_open=True),
+         'wait this long for udev after exporting a PWM channel or GPIO line'),
+)
+
+
+def check(values):
+    """Validate driver_node parameters; load the calibration; fill defaults.
+
+    Returns the parameter dict with ``calibration`` (``{quantity: ChannelMap}``)
+    added.  Raises :class:`ParameterError` naming the parameter.
+    """
+    p = check_specs(PARAMETERS, values)
+    model = MODELS[p['model']]
+    p['supply_voltage'] = p['supply_voltage'] or model.default_supply
+    p['voltage_limit'] = p['voltage_limit'] or p['supply_voltage']
+    p['supply_min'] = p['supply_min'] or 0.5 * p['supply_voltage']
+    try:
+        cal = load_calibration(p['calibration_file'])
+    except ValueError as err:
+        raise ParameterError(f"parameter 'calibration_file' = {p['calibration_file']!r} is "
+                             f'invalid: {err}') from None
+    if p['flux_source'] == 'search_coil' and not {'flux_l', 'flux_u'} <= set(cal):
+        raise ParameterError("parameter 'flux_source' = 'search_coil' is invalid: the "
+                             'calibration file has no flux_l / flux_u channels')
+    if p['adc'] == 'buffered' and len({c.device for c in cal.values()}) > 1:
+        raise ParameterError("parameter 'adc' = 'buffered' is invalid: the calibrated "
+                             'channels are on more than one IIO device')
+    if p['pwm_channel_l'] == p['pwm_channel_u']:
+        raise ParameterError(f"parameter 'pwm_channel_u' = {p['pwm_channel_u']} is invalid: "
+                             'the same channel as pwm_channel_l')
+    p['calibration'] = cal
+    return p
+
+
+class Timing:
+    """Mean, standard deviation and worst of a series of durations (s), and the
+    median and 99th percentile of the latest ``window`` of them."""
+
+    def __init__(self, name, window=4096):
+        self.name = name
+        self.count, self.total, self.squares, self.worst = 0, 0.0, 0.0, 0.0
+        self.recent = deque(maxlen=window)
+
+    def add(self, d):
+        """Record duration ``d``."""
+        self.count += 1
+        self.total += d
+        self.squares += d * d
+        self.worst = max(self.worst, d)
+        self.recent.append(d)
+
+    def figures(self):
+        """``<name>_s`` (mean), ``_jitter_s``, ``_max_s``, ``_p50_s``, ``_p99_s``
+        (NaN before the first)."""
+        n = self.name
+        keys = [f'{n}_s', f'{n}_jitter_s', f'{n}_max_s', f'{n}_p50_s', f'{n}_p99_s']
+        if not self.count:
+            return dict.fromkeys(keys, math.nan)
+        mean = self.total / self.count
+        ranked = sorted(self.recent)
+        return dict(zip(keys, (mean, max(self.squares / self.count - mean * mean, 0.0) ** 0.5,
+                               self.worst, ranked[len(ranked) // 2],
+                               ranked[min(len(ranked) - 1, int(0.99 * len(ranked)))])))
+
+
+class _Coil:
+    """PWM channel plus optional direction line of one coil."""
+
+    def __init__(self, pwm, line):
+        self.pwm, self.line = pwm, line
+
+    def apply(self, duty, negative):
+        if self.line is not None and negative != self.line.active:
+            self.pwm.apply(0.0)        # never a pulse of the old polarity
+            self.line.set(negative)
+        self.pwm.apply(duty)
+
+    def off(self):
+        self.pwm.disable()
+        if self.line is not None and self.line.active:
+            self.line.set(False)
+
+
+class Driver:
+    """PWM + IIO + safety of one actuator, built from :func:`check`'ed parameters.
+
+    ``write(path, value)`` writes every sysfs attribute (tests record it);
+    ``log(line)`` receives each safety trip.
+    """
+
+    def __init__(self, p, write=write_attr, log=print):
+        self.p = p
+        self.sample_time = p['sample_time']
+        self.model = make_model(p['model'])
+        cal = p['calibration']
+        self.quantities = [q for q in REQUIRED + OPTIONAL if q in cal]
+        self._cal = [cal[q].calibration for q in self.quantities]
+        channels = [(cal[q].device, cal[q].channel) for q in self.quantities]
+        self.safety = Safety(p['voltage_limit'], p['current_limit'], p['watchdog_timeout'],
+                             p['supply_min'], log)
+        self.rejected = Counter()
+        self.counts = Counter()     # late commands, clipped duties, negative commands, ...
+        self.period = Timing('achieved_period')   # between ticks
+        self.latency = Timing('command_latency')  # measurement n taken -> command n applied
+        self._taken = [math.nan] * _LATENCY_WINDOW
+        self._last_tick = None
+        self.n = 0                  # next sample to measure
+        self.held_n = -1
+        self.held = (0.0, 0.0)
+        self.supply = p['supply_voltage']
+        self.coils = []
+        self.adc = None
+        try:
+            if p['adc'] == 'buffered':
+                self.adc = BufferedAdc(p['root'], channels[0][0], [c for _, c in channels],
+                                       p['adc_buffer_length'], write)
+            else:
+                self.adc = SysfsAdc(p['root'], channels)
+            for side in ('l', 'u'):
+                pwm = PwmChannel(p['root'], p['pwm_chip'], p[f'pwm_channel_{side}'],
+                                 p['pwm_period'], p['pwm_polarity'], write)
+                self.coils.append(_Coil(pwm, None))
+                pwm.setup(p['export_timeout'])
+                self.coils[-1].line = make_line(p['direction'], p['root'], p['gpio_chip'],
+                                                p[f'direction_line_{side}'], write,
+                                                p['export_timeout'])
+        except BaseException:
+            self.close()
+            raise
+
+    # -- sample ---------------------------------------------------------------
+
+    def _guard(self, fn, *args):
+        try:
+            return fn(*args)
+        except Exception as err:
+            if not self.safety.latched:
+                self.safety.trip('exception', f'{type(err).__name__}: {err}')
+            self._off()
+            raise
+
+    def tick(self, now):
+        """Measure sample ``n`` at ``now`` (s, monotonic), check safety, refresh
+        the outputs; return the measurement tuple, or None before a buffered
+        ADC delivered its first scan."""
+        return self._guard(self._tick, now)
+
+    def _tick(self, now):
+        volts = self.adc.read()
+        if volts is None:
+            self.counts['adc_no_data'] += 1
+            return None
+        if self._last_tick is not None:
+            self.period.add(now - self._last_tick)
+        self._last_tick = now
+        self._taken[self.n % _LATENCY_WINDOW] = now
+        x = dict(zip(self.quantities, (c(v) for c, v in zip(self._cal, volts))))
+        y, i_l, i_u = x['position'], x['current_l'], x['current_u']
+        self.supply = x.get('supply', self.p['supply_voltage'])
+        self.safety.check(now, i_l, i_u, self.supply)
+        source = self.p['flux_source']
+        if source == 'reconstructed':
+            m = self.model
+            g_l, g_u = m.gaps(min(max(y, -m.y_seat), m.y_seat))
+            phi_l, phi_u = m.flux_from_current(i_l, g_l), m.flux_from_current(i_u, g_u)
+        elif source == 'search_coil':
+            phi_l, phi_u = x['flux_l'], x['flux_u']
+        else:
+            phi_l = phi_u = math.nan
+        self._output()
+        n = self.n
+        self.n += 1
+        return (float(n), n * self.sample_time, y, i_l, i_u, phi_l, phi_u)
+
+    # -- command --------------------------------------------------------------
+
+    def command(self, n, u_l, u_u, now):
+        """Apply and hold voltage command ``n`` received at ``now``.
+
+        Raises :class:`emv_plant.plant.Rejected` (``non_finite``, ``bad_index``,
+        ``future``: not yet measured, ``stale``: not newer than the held one),
+        counted in :attr:`rejected`; a rejected command never reaches the PWM.
+        A command for a sample already passed is applied and counted late.
+        """
+        try:
+            check_command(n, u_l, u_u)
+            if n >= self.n:
+                raise Rejected('future', f'command for sample {int(n)}, '
+                               f'last measured {self.n - 1}')
+            if n <= self.held_n:
+                raise Rejected('stale', f'command for sample {int(n)}, holding {self.held_n}')
+        except Rejected as err:
+            self.rejected[err.cause] += 1
+            raise
+        if n < self.n - 1:
+            self.counts['late_commands'] += 1
+        if self.n - n <= _LATENCY_WINDOW:
+            self.latency.add(now - self._taken[int(n) % _LATENCY_WINDOW])
+        self.held_n = int(n)
+        self.held = self.safety.limit(u_l, u_u)
+        self.safety.command(now)
+        self._guard(self._output)
+
+    def emergency_stop(self, active):
+        """``True`` latches the emergency stop; ``False`` changes nothing
+        (re-arming needs a restart)."""
+        if active and self.safety.latched != 'emergency_stop':
+            self.safety.trip('emergency_stop', 'emergency-stop topic set')
+            self._guard(self._off)
+
+    # -- outputs --------------------------------------------------------------
+
+    def _output(self):
+        if self.safety.safe or self.held_n < 0:
+            self._off()
+            return
+        for coil, u in zip(self.coils, self.held):
+            if u < 0.0 and coil.line is None:
+                self.counts['negative_to_zero'] += 1
+                u = 0.0
+            duty = abs(u) / self.supply
+            if duty > self.p['max_duty']:
+                self.counts['duty_clipped'] += 1
+                duty = self.p['max_duty']
+            coil.apply(duty, u < 0.0)
+
+    def _off(self):
+        for coil in self.coils:
+            coil.off()
+
+    def close(self):
+        """Safe state, then release the lines and the ADC (every step tried)."""
+        errors = []
+        for step in [c.off for c in self.coils] + \
+                [c.line.release for c in self.coils if c.line is not None] + \
+                ([self.adc.close] if self.adc is not None else []):
+            try:
+                step()
+            except Exception as err:   # keep going: the other coil must still go off
+                errors.append(f'{type(err).__name__}: {err}')
+        return errors
+
+    def status(self):
+        """Counters for logs and diagnostics: flat, except ``rejected`` and
+        ``trips`` per cause (``emv_plant.diagnostics`` flattens them); ``fault``
+        names a latched trip, ``warning`` the conditions holding the coils off."""
+        s = self.safety
+        out = {'sample': self.n, 'held_sample': self.held_n,
+               'rejected': dict(self.rejected), 'trips': dict(s.trips),
+               'late_commands': self.counts['late_commands'],
+               'fault': f'{s.latched} trip: coils off until restart' if s.latched else '',
+               'warning': ', '.join(sorted(s.holding))}
+        out.update({k: v for k, v in sorted(self.counts.items()) if k != 'late_commands'})
+        out.update(self.period.figures())
+        out.update(self.latency.figures())
+        return out

@@ -1,0 +1,185 @@
+"""driver_node: the real actuator on the wire of CONTRACT.md, in place of plant_node.
+
+A sampling thread measures every ``sample_time`` of wall time (absolute
+deadlines; a sample more than one period late is skipped and counted as an
+overrun, never made up in a burst) and publishes /emv/measurement; each
+/emv/voltage_command is checked and applied at once through the PWM channels
+(and direction lines), and held.  The thread keeps the sample clock
+independent of how the executor schedules timers; a lock serialises it with
+the command callbacks.  The safety layer (:mod:`emv_plant.safety`) acts
+independently of the controller; ``true`` on the emergency-stop topic latches
+it.  PWM is disabled on shutdown (Ctrl-C, SIGTERM) and on any exception (the
+node then exits with code 1).  No truth topics, no /clock: real time only.
+
+Run: ``ros2 run emv_plant driver_node --ros-args --params-file config/driver.yaml``
+(or ``install/emv_plant/lib/emv_plant/driver_node`` where no ``ros2`` CLI exists).
+"""
+
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64MultiArray
+
+from emv_plant.contract import EMERGENCY_STOP, EMV_QOS, FieldError, MEASUREMENT, VOLTAGE_COMMAND
+from emv_plant.driver import PARAMETERS, Driver, check
+from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.plant import Rejected
+from emv_plant.sysfs import write_attr
+
+__all__ = ['DriverNode', 'main']
+
+_LOG_THROTTLE = 1.0   # s between repeated warnings of one kind
+
+
+def _resolve(path):
+    """A relative calibration file: the working folder, else this package's config."""
+    if os.path.isabs(path) or os.path.exists(path) or not path:
+        return path
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        shared = os.path.join(get_package_share_directory('emv_plant'), 'config', path)
+    except (ImportError, LookupError, ValueError):
+        return path
+    return shared if os.path.exists(shared) else path
+
+
+class DriverNode(Node):
+    """Translate between the wire and :class:`emv_plant.driver.Driver`.
+
+    ``write(path, value)`` writes the sysfs attributes (tests record it).
+    """
+
+    def __init__(self, write=write_attr, **node_kwargs):
+        super().__init__('driver_node', **node_kwargs)
+        values = declare_specs(self, PARAMETERS)
+        values['calibration_file'] = _resolve(values['calibration_file'])
+        self.params = check(values)
+        try:
+            self.driver = Driver(self.params, write, log=self.get_logger().error)
+        except OSError as err:   # TimeoutError included: no hardware at root
+            raise ValueError(f"no bench hardware under root '{self.params['root']}' "
+                             f'(pwm_chip {self.params["pwm_chip"]}, calibration channels): '
+                             f'{err}') from None
+        self.diagnostics = attach_diagnostics(self, self.status)
+        self._meas_pub = self.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
+        self._meas_msg = MEASUREMENT.message()
+        self.create_subscription(Float64MultiArray, VOLTAGE_COMMAND.topic, self._on_command,
+                                 EMV_QOS)
+        self.create_subscription(Bool, EMERGENCY_STOP, self._on_emergency_stop, EMV_QOS)
+        self.failure = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample_loop, name='driver_sampling',
+                                        daemon=True)
+        p = self.params
+        self.get_logger().info(
+            f"driver on {p['root']}: pwmchip{p['pwm_chip']} channels {p['pwm_channel_l']} / "
+            f"{p['pwm_channel_u']} at {p['pwm_period']} ns, ADC {p['adc']}, "
+            f"{', '.join(self.driver.quantities)}; T = {p['sample_time']} s, limits "
+            f"{p['voltage_limit']} V / {p['current_limit']} A, watchdog "
+            f"{p['watchdog_timeout']} s, flux {p['flux_source']} ({self.driver.model.name})")
+        self._thread.start()
+
+    def _sample_loop(self):
+        period = self.params['sample_time']
+        due = time.monotonic()
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                if now < due:
+                    self._stop.wait(due - now)
+                    continue
+                with self._lock:
+                    m = self.driver.tick(now)
+                    due += period
+                    if now - due > period:   # more than a sample behind: skip, no burst
+                        self.driver.counts['overruns'] += 1
+                        due = now + period
+                if m is not None:
+                    self._meas_pub.publish(MEASUREMENT.pack(m, self._meas_msg))
+        except Exception as err:   # the driver has switched the coils off (Driver._guard)
+            if self._stop.is_set() or not self.context.ok():
+                return   # shutting down (Ctrl-C): not a failure
+            self.failure = err
+            self.get_logger().error(f'driver_node stops: {type(err).__name__}: {err}\n'
+                                    f'{traceback.format_exc()}')
+
+    def _reject(self, cause, err):
+        self.get_logger().warning(f'rejected voltage command ({cause}, '
+                                  f'{self.driver.rejected[cause]} so far): {err}',
+                                  throttle_duration_sec=_LOG_THROTTLE)
+
+    def _on_command(self, msg):
+        try:
+            cmd = VOLTAGE_COMMAND.unpack(msg)
+        except FieldError as err:
+            self.driver.rejected[err.cause] += 1
+            return self._reject(err.cause, err)
+        try:
+            with self._lock:
+                self.driver.command(*cmd, time.monotonic())
+        except Rejected as err:
+            self._reject(err.cause, err)
+
+    def _on_emergency_stop(self, msg):
+        if msg.data:
+            with self._lock:
+                self.driver.emergency_stop(True)
+        elif self.driver.safety.latched == 'emergency_stop':
+            self.get_logger().warning('emergency stop released on the topic; it stays latched '
+                                      'until driver_node restarts',
+                                      throttle_duration_sec=_LOG_THROTTLE)
+
+    def status(self):
+        """Counters for logs and diagnostics (see :meth:`Driver.status`)."""
+        return self.driver.status()
+
+    def shutdown(self):
+        """Stop sampling; PWM off, lines and ADC released; the status logged once."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            errors = self.driver.close()
+        line = f'driver_node: PWM disabled; status: {self.status()}'
+        if errors:
+            line += f'; errors while switching off: {errors}'
+        if self.context.ok():
+            self.get_logger().info(line)
+        else:   # after Ctrl-C rclpy has shut the context down: no /rosout
+            print(line, file=sys.stderr)
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt   # unwinds the spin loop: PWM off in shutdown()
+
+
+def _make_node():
+    # after rclpy.init, replacing its handlers: they shut the context down under
+    # the spinning executor, which may then raise instead of returning
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _terminate)
+    return DriverNode()
+
+
+def main(args=None):
+    """Entry point of the ``driver_node`` executable (exit 1 after a driver error)."""
+    sys.setswitchinterval(2.0e-4)   # the sampling thread gets the GIL within 0.2 ms
+    failed = []
+
+    def on_exit(node):
+        node.shutdown()
+        failed.append(node.failure is not None)
+    status = run_node(_make_node, args, until=lambda node: node.failure is not None,
+                      on_exit=on_exit)
+    return 1 if any(failed) else status
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,231 @@
+"""fake_device: a hardware-free actuator behind driver_node's files.
+
+Builds a fake sysfs / dev tree under ``--root`` (PWM chip, IIO device with
+raw, scale, scan elements and buffer files, GPIO export), then, on the wall
+clock: emulates the kernel's export (an exported channel or line gets its
+folder), reads the PWM files (and direction lines) of both coils, integrates
+the actuator model with :class:`emv_plant.simulator.Simulator` under the
+applied voltages ``+/- duty * supply`` (0 V while disabled), and writes the
+ADC raw files from the true state through the inverse calibration.  It
+prints one line per impact (the true impact velocity, which only the fake
+knows) and a JSON summary at exit (SIGINT / SIGTERM).
+
+The armature rests on its initial seat until the PWM channel of that seat's
+coil is first enabled; the simulation then starts with that coil in the
+steady state of the voltage first applied to it (as if it had been holding for a long
+time; 0 V: released at that instant, the seed papers' idealisation).
+
+Run: ``fake_device --root /tmp/bench --calibration calibration_example.yaml``
+(``ros2 run emv_plant fake_device ...``); it writes ``<root>/fake_device.ready``
+once the tree exists.  No ROS: it speaks only files.  Put the tree on a
+tmpfs (``/dev/shm``): on a disk every replaced file costs journal writes.
+"""
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+
+from emv_plant.calibration import load_calibration
+from emv_plant.driver import PARAMETERS
+from emv_plant.iio import device_path
+from emv_plant.models import MODELS, make_model
+from emv_plant.simulator import Simulator
+from emv_plant.sysfs import read_attr, under
+
+__all__ = ['FakeDevice', 'main', 'make_tree']
+
+_DEFAULTS = {s.name: s.default for s in PARAMETERS}
+READY = 'fake_device.ready'
+_PWM_FILES = {'period': '0', 'duty_cycle': '0', 'enable': '0', 'polarity': 'normal'}
+_GPIO_FILES = {'direction': 'in', 'value': '0'}
+
+
+def _put(path, text):
+    """Replace the file at ``path`` whole (a reader never sees half a value)."""
+    tmp = f'{path}.tmp'
+    with open(tmp, 'w') as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _files(folder, files):
+    os.makedirs(folder, exist_ok=True)
+    for name, text in files.items():
+        _put(f'{folder}/{name}', text)
+
+
+def make_tree(root, calibration, pwm_chip=0, pwm_channels=(0, 1), bits=16, vref=3.3,
+              exported=False, gpio=True):
+    """Create the fake tree; return the IIO scale (mV per LSB).
+
+    ``calibration`` is ``{quantity: ChannelMap}``.  With ``exported`` the
+    PWM channels exist at once; otherwise they appear when exported.
+    """
+    scale = vref * 1e3 / (1 << bits)
+    chip = under(root, f'/sys/class/pwm/pwmchip{pwm_chip}')
+    _files(chip, {'export': '', 'unexport': '', 'npwm': str(max(pwm_channels) + 1)})
+    if exported:
+        for ch in pwm_channels:
+            _files(f'{chip}/pwm{ch}', _PWM_FILES)
+    if gpio:
+        _files(under(root, '/sys/class/gpio'), {'export': '', 'unexport': ''})
+    for device in sorted({c.device for c in calibration.values()}):
+        dev = device_path(root, device)
+        _files(dev, {'name': 'fake-adc', 'in_voltage_scale': f'{scale:.9f}'})
+        _files(f'{dev}/buffer', {'enable': '0', 'length': '2'})
+        os.makedirs(under(root, '/dev'), exist_ok=True)
+        _put(under(root, f'/dev/iio:device{device}'), '')
+        channels = sorted(c.channel for c in calibration.values() if c.device == device)
+        for k, ch in enumerate(channels):
+            _put(f'{dev}/in_voltage{ch}_raw', '0')
+            _files(f'{dev}/scan_elements', {f'in_voltage{ch}_en': '0',
+                                            f'in_voltage{ch}_index': str(k),
+                                            f'in_voltage{ch}_type': f'le:u{bits}/16>>0'})
+    return scale
+
+
+class FakeDevice:
+    """The simulated actuator behind the files (see the module docstring)."""
+
+    def __init__(self, root, calibration, model, supply=0.0, step=1.0e-4,
+                 initial_state='closed', pwm_chip=0, pwm_channels=(0, 1),
+                 direction_lines=None, bits=16, vref=3.3):
+        self.root = root
+        self.cal = calibration
+        self.model = make_model(model)
+        self.supply = supply or self.model.default_supply
+        self.step = step
+        self.initial_state = initial_state
+        self.bits = bits
+        self.scale = make_tree(root, calibration, pwm_chip, pwm_channels, bits, vref)
+        self.chip = under(root, f'/sys/class/pwm/pwmchip{pwm_chip}')
+        self.pwm = [f'{self.chip}/pwm{ch}' for ch in pwm_channels]
+        self.gpio = under(root, '/sys/class/gpio')
+        self.lines = direction_lines
+        self.sim = None
+        self.contacts = []
+        self.t0 = None
+        self.iterations = 0
+        self._raw = {}
+        seat = 1 if initial_state == 'closed' else -1
+        self.write_adc(self.model.seated_state(seat, 0.0))
+        _put(f'{root}/{READY}', str(os.getpid()))
+
+    def _exports(self):
+        for export, template, files in ((f'{self.chip}/export', f'{self.chip}/pwm{{}}',
+                                         _PWM_FILES),
+                                        (f'{self.gpio}/export', f'{self.gpio}/gpio{{}}',
+                                         _GPIO_FILES)):
+            text = read_attr(export) if os.path.exists(export) else ''
+            if text:
+                folder = template.format(int(text))
+                if not os.path.isdir(folder):
+                    _files(folder, files)
+                _put(export, '')
+
+    def voltages(self):
+        """``(u_l, u_u, enabled_l, enabled_u)``: coil voltages the PWM (and
+        direction) files apply now, and which channels are enabled."""
+        out, enabled = [], [False, False]
+        for k, path in enumerate(self.pwm):
+            try:
+                if read_attr(f'{path}/enable') != '1':
+                    out.append(0.0)
+                    continue
+                enabled[k] = True
+                duty = int(read_attr(f'{path}/duty_cycle')) / int(read_attr(f'{path}/period'))
+            except (OSError, ValueError, ZeroDivisionError):
+                out.append(0.0)
+                continue
+            negative = False
+            if self.lines is not None:
+                value = f'{self.gpio}/gpio{self.lines[k]}/value'
+                negative = os.path.exists(value) and read_attr(value) == '1'
+            out.append(-duty * self.supply if negative else duty * self.supply)
+        return out[0], out[1], enabled[0], enabled[1]
+
+    def write_adc(self, state):
+        """Write the raw ADC files of what the sensors read of model ``state``."""
+        m = self.model
+        i_l, i_u = m.currents(state)
+        phi_l, phi_u = m.fluxes(state)
+        values = {'position': state[0], 'current_l': i_l, 'current_u': i_u,
+                  'supply': self.supply, 'flux_l': phi_l, 'flux_u': phi_u}
+        top = (1 << self.bits) - 1
+        for name, c in self.cal.items():
+            raw = min(max(round(c.calibration.inverse(values[name]) * 1e3 / self.scale), 0), top)
+            if self._raw.get(name) != raw:   # only what changed
+                _put(f'{device_path(self.root, c.device)}/in_voltage{c.channel}_raw', str(raw))
+                self._raw[name] = raw
+
+    def poll(self, now):
+        """One iteration at ``now`` (s, monotonic): exports, PWM, integrate, ADC."""
+        self.iterations += 1
+        self._exports()
+        u_l, u_u, on_l, on_u = self.voltages()
+        u = (u_l, u_u)
+        if self.sim is None:
+            seat = 1 if self.initial_state == 'closed' else -1
+            if not (on_u if seat > 0 else on_l):
+                return
+            self.sim = Simulator(self.model, self.step, self.initial_state)
+            self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
+            self.t0 = now
+        due = int((now - self.t0) / self.step)
+        for _ in range(min(due - self.sim.n, 1000)):
+            for c in self.sim.step(*u):
+                self.contacts.append(c)
+                print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
+                      f't = {c.t:.6f} s, v = {c.v:+.4f} m/s', flush=True)
+        self.write_adc(self.sim.state)
+
+    def summary(self):
+        """What happened, for the caller (JSON-serialisable)."""
+        sim = self.sim
+        return {'contacts': [{'t': c.t, 'v': c.v, 'seat': c.seat} for c in self.contacts],
+                'seat': sim.seat if sim else (1 if self.initial_state == 'closed' else -1),
+                'y': sim.state[0] if sim else math.nan, 't': sim.t if sim else 0.0,
+                'iterations': self.iterations}
+
+
+def main(argv=None):
+    """Entry point of the ``fake_device`` executable."""
+    ap = argparse.ArgumentParser(prog='fake_device', description=__doc__.split('\n')[0])
+    ap.add_argument('--root', required=True, help='fake tree folder (created)')
+    ap.add_argument('--calibration', required=True, help='the driver\'s calibration YAML')
+    ap.add_argument('--model', default=_DEFAULTS['model'], choices=sorted(MODELS))
+    ap.add_argument('--supply', type=float, default=0.0, help='V; 0 = the model\'s rig supply')
+    ap.add_argument('--step', type=float, default=1.0e-4, help='integration sample (s)')
+    ap.add_argument('--initial-state', default='closed', choices=('closed', 'open'))
+    ap.add_argument('--pwm-chip', type=int, default=_DEFAULTS['pwm_chip'])
+    ap.add_argument('--pwm-channels', type=int, nargs=2,
+                    default=(_DEFAULTS['pwm_channel_l'], _DEFAULTS['pwm_channel_u']))
+    ap.add_argument('--direction-lines', type=int, nargs=2, default=None,
+                    help='sysfs GPIO lines of the lower / upper coil (H-bridge)')
+    ap.add_argument('--poll', type=float, default=3.0e-4, help='s between iterations')
+    a = ap.parse_args(argv)
+    try:
+        cal = load_calibration(a.calibration)
+    except ValueError as err:
+        print(f'fake_device: {err}', file=sys.stderr)
+        return 2
+    os.makedirs(a.root, exist_ok=True)
+    dev = FakeDevice(a.root, cal, a.model, a.supply, a.step, a.initial_state, a.pwm_chip,
+                     tuple(a.pwm_channels), a.direction_lines)
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.append(1))
+    print(f'fake_device: {dev.model.name}, supply {dev.supply} V, tree {a.root}', flush=True)
+    while not stop:
+        dev.poll(time.monotonic())
+        time.sleep(a.poll)
+    print('fake_device summary: ' + json.dumps(dev.summary()), flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
