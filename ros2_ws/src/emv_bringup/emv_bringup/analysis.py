@@ -3,7 +3,9 @@
 Rebuilds every valve event from the recorded topics alone: the controller's
 /emv/event_record, the plant's /emv/plant_contact and /emv/plant_truth, and
 computes the same per-cycle figures the supervisor publishes live
-(:func:`emv_ilc.metrics.event_metrics`), so the two can be compared.
+(:func:`emv_ilc.metrics.event_metrics`), so the two can be compared.  A bag
+of real hardware (no truth topics) is analysed as the supervisor does it
+with ``plant_truth:=false``: seats and impacts from /emv/measurement.
 """
 
 import csv
@@ -15,27 +17,32 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time
-from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, PLANT_CONTACT,
-                                PLANT_TRUTH)
+from emv_controller.base import seat_of
+from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
+from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
+                                PLANT_CONTACT, PLANT_TRUTH)
+from emv_plant.models import make_model
 
 __all__ = ['Run', 'load', 'summarise', 'write_outputs']
 
 #: what a bag holds for analysis
-Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts')
+Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
+                       'measured')
 
 
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
-    records, contacts, truth, live, ffs = [], [], [], [], []
+    records, contacts, truth, live, ffs, measured = [], [], [], [], [], []
     counts = {}
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-        wanted = [c for c in reader.connections
-                  if c.topic in (EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
-                                 CYCLE_METRICS.topic, FEEDFORWARD.topic)]
+        topics = [EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
+                  CYCLE_METRICS.topic, FEEDFORWARD.topic]
+        if PLANT_TRUTH.topic not in counts:      # hardware: the sensors' view instead
+            topics.append(MEASUREMENT.topic)
+        wanted = [c for c in reader.connections if c.topic in topics]
         for conn, _, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
             if conn.topic == EVENT_RECORD.topic:
@@ -47,6 +54,9 @@ def load(bag):
                 truth.append((float(d[PLANT_TRUTH.i_t]), float(d[PLANT_TRUTH.i_seat]),
                               float(d[PLANT_TRUTH.i_y]), float(d[PLANT_TRUTH.i_v]),
                               float(d[PLANT_TRUTH.i_f_gas])))
+            elif conn.topic == MEASUREMENT.topic:
+                d = msg.data
+                measured.append((float(d[MEASUREMENT.i_t]), float(d[MEASUREMENT.i_y])))
             elif conn.topic == FEEDFORWARD.topic:
                 header, u_pre, y_r = FEEDFORWARD.unpack(msg)
                 ffs.append((header, [float(u) for (u,) in u_pre], [float(y) for (y,) in y_r]))
@@ -54,23 +64,29 @@ def load(bag):
                 live.append(dict(zip(METRIC_FIELDS, (float(x) for x in msg.data))))
     truth.sort()
     contacts.sort()
+    measured.sort()
     # from an event record: the plant re-publishes sample 0 during discovery
     rows = next((rows for _, rows in records if len(rows) > 1), None)
     t = EVENT_RECORD.samples.i_t
     sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
-    return Run(records, contacts, truth, live, ffs, sample_time, counts)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured)
 
 
 def summarise(run, model='', controller=''):
     """summary.json content: ``{model, controller, cycles: [...], ...}`` (CONTRACT.md)."""
-    seats = [(t, seat) for t, seat, *_ in run.truth]
+    if run.truth:
+        seats = [(t, seat) for t, seat, *_ in run.truth]
+    else:
+        y_seat = make_model(model or 'hoffmann2003').y_seat
+        seats = [(t, seat_of(y, y_seat)) for t, y in run.measured]
     gas = {int(m['cycle']): m['gas_force_peak'] for m in run.live_metrics}
     cycles = []
     for header, rows in run.records:
         event = int(header[EVENT_RECORD.header.i_event])
         t_leave = leave_time(seats, -event, rows[0][EVENT_RECORD.samples.i_t]) if rows else None
-        m = event_metrics(header, rows, run.sample_time, run.contacts if run.truth else (),
-                          t_leave, gas.get(int(header[0]), 0.0))
+        contacts = run.contacts if run.truth else measured_impact(header, rows, y_seat)
+        m = event_metrics(header, rows, run.sample_time, contacts, t_leave,
+                          gas.get(int(header[0]), 0.0))
         cycles.append(m)
     soft = [abs(c['contact_velocity']) for c in cycles if c['contact_velocity'] is not None]
     return {

@@ -289,9 +289,8 @@ class SupervisorNode(Node):
         recorder = self.params['wait_for_recorder']
         if recorder:
             for topic in _GRAPH_TOPICS:
-                if topic in (PLANT_CONTACT.topic, PLANT_TRUTH.topic) and \
-                        not self.params['plant_truth']:
-                    continue
+                if self.count_publishers(topic) == 0:
+                    continue    # not in this graph (a driver has no /clock, no truth)
                 subs = self.get_subscriptions_info_by_topic(topic)
                 if not any(info.node_name == recorder for info in subs):
                     return False

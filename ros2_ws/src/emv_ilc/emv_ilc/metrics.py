@@ -74,7 +74,9 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
         'event': 'open' if event < 0 else 'close',
         'landed': bool(header[H.i_landed]) and (impact is not None or not contacts),
         'contact_velocity': None if impact is None else impact[1],
-        'travel_time': None if impact is None or t_leave is None else impact[0] - t_leave,
+        # (a departure seen only after the impact is not this event's)
+        'travel_time': None if impact is None or t_leave is None or t_leave > impact[0]
+        else impact[0] - t_leave,
         'switch_time': None if k_fb < 0 else k_fb * sample_time,
         'rms_error': math.sqrt(sum(e * e for e in err) / len(err)) if err else None,
         'peak_voltage': max((max(abs(r[S.i_u_l]), abs(r[S.i_u_u])) for r in rows), default=0.0),
