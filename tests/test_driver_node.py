@@ -138,6 +138,36 @@ def test_measurements_commands_and_emergency_stop_on_the_wire(ros_context, root)
         client.destroy_node()
 
 
+def test_a_burst_of_100corrupt_commands_never_reaches_the_pwm(ros_context, root):
+    """Issue 8's rogue publisher: the fault drill's 100 corrupt voltage commands."""
+    from emv_bringup.fault_drill import corrupt_commands
+    static_tree(root)
+    node = DriverNode(context=ros_context, parameter_overrides=[
+        Parameter('root', value=root), Parameter('calibration_file', value=CAL),
+        Parameter('model', value='peterson2006'), Parameter('flux_source', value='none'),
+        Parameter('sample_time', value=0.002), Parameter('watchdog_timeout', value=5.0)])
+    client = Client(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    ex.add_node(client)
+    try:
+        spin_until(ex, lambda: len(client.meas) >= 3)
+        client.send((client.last_n(), 90.0, 0.0))
+        spin_until(ex, lambda: enabled(root) == ['1', '1'])
+        duty = read_attr(f'{root}/{PWM}/pwm0/duty_cycle')
+        for msg in corrupt_commands():
+            client.cmd.publish(msg)
+        spin_until(ex, lambda: sum(node.driver.rejected.values()) >= 100)
+        spin_for(ex, 0.1)
+        assert sum(node.driver.rejected.values()) == 100
+        assert read_attr(f'{root}/{PWM}/pwm0/duty_cycle') == duty
+        assert read_attr(f'{root}/{PWM}/pwm1/duty_cycle') == '0'
+    finally:
+        node.shutdown()
+        node.destroy_node()
+        client.destroy_node()
+
+
 def _env(domain):
     return dict(os.environ, ROS_DOMAIN_ID=str(domain))
 

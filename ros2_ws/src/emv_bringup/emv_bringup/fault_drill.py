@@ -35,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
 
-__all__ = ['Graph', 'Result', 'SCENARIOS', 'main', 'run_scenario']
+__all__ = ['Graph', 'Result', 'SCENARIOS', 'corrupt_commands', 'main', 'run_scenario']
 
 #: one row of the drill's table; ``problems`` lists every check that failed
 Result = namedtuple('Result', 'scenario outcome lost recovery detail problems')
@@ -296,7 +296,7 @@ def measurement_faults(graph):
                   'rejected', problems)
 
 
-def _corrupt_commands():
+def corrupt_commands():
     """100 voltage commands no plant may apply, 20 of each kind."""
     out = []
     for k in range(20):
@@ -316,7 +316,7 @@ def rogue_burst(graph):
     graph.start()
     graph.wait_metrics(2)
     graph.wait(lambda: graph.monitor.rogue.get_subscription_count() > 0, 5.0, 'the plant')
-    for msg in _corrupt_commands():
+    for msg in corrupt_commands():
         graph.monitor.rogue.publish(msg)
     report = graph.finish()
     problems = []
