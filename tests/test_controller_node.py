@@ -7,7 +7,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from emv_controller.controller_node import ControllerNode
-from emv_plant.contract import EMV_QOS, EVENT_RECORD, FEEDFORWARD, PLANT_CONTACT, VALVE_COMMAND
+from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
+                                VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
 
@@ -75,20 +76,25 @@ def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
     assert ctrl.runner.feedforward[-1].u_pre == (80.0,)      # the last good one stays
 
 
-def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
-    from emv_plant.contract import MEASUREMENT, VOLTAGE_COMMAND
-    ctrl = ControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('measurement_timeout', value=0.2)])
-    lis = Listener(ros_context)
+def fake_plant(ctx, **params):
+    """A controller node and a Listener that plays the plant: ``(ctrl, lis, cmds, meas, ex)``."""
+    ctrl = ControllerNode(context=ctx, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    lis = Listener(ctx)
     cmds = []
     lis.create_subscription(Float64MultiArray, VOLTAGE_COMMAND.topic,
                             lambda m: cmds.append(VOLTAGE_COMMAND.unpack(m)), EMV_QOS)
     meas = lis.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
-    ex = SingleThreadedExecutor(context=ros_context)
+    ex = SingleThreadedExecutor(context=ctx)
     for n in (ctrl, lis):
         ex.add_node(n)
     spin_until(ex, lambda: meas.get_subscription_count() >= 1 and
                lis.pub_valve.get_subscription_count() >= 1)
+    return ctrl, lis, cmds, meas, ex
+
+
+def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
+    ctrl, lis, cmds, meas, ex = fake_plant(ros_context, measurement_timeout=0.2)
     lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
     spin_until(ex, lambda: ctrl._pending is not None)
     for n in range(5):     # a released armature in flight, then the plant goes silent
@@ -101,9 +107,37 @@ def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
     assert not ctrl.runner.busy
 
 
+def test_bad_measurements_are_rejected_per_cause_and_not_answered(ros_context):
+    ctrl, lis, cmds, meas, ex = fake_plant(ros_context)
+
+    def send(values, label=MEASUREMENT.label):
+        msg = MEASUREMENT.message()
+        msg.layout.dim[0].label = label
+        msg.data = values
+        meas.publish(msg)
+    seated = [4e-3, 1.0, 0.0, 0.01, 0.0]
+    send([0.0, 0.0] + seated)                                  # good: answered
+    spin_until(ex, lambda: len(cmds) == 1)
+    send([1.0, 1e-4, float('nan')] + seated[1:])               # non_finite
+    send([1.0, 1e-4] + seated[:-1])                            # field_count
+    send([1.0, 1e-4] + seated, label='n,t,y')                  # label
+    send([1.0, 1e-4, 0.02] + seated[1:])                       # out_of_range: 2 cm
+    send([1.5, 1e-4] + seated)                                 # out_of_range: index
+    send([2.0, 2e-4] + seated)                                 # good: answered
+    send([1.0, 1e-4] + seated)                                 # stale
+    spin_until(ex, lambda: sum(ctrl.rejected.values()) == 6 and len(cmds) == 2)
+    assert dict(ctrl.rejected) == {'non_finite': 1, 'field_count': 1, 'label': 1,
+                                   'out_of_range': 2, 'stale': 1}
+    assert [c[0] for c in cmds] == [0.0, 2.0]                  # only the good ones answered
+    assert ctrl.status()['rejected'] == dict(ctrl.rejected)
+
+
 _HELD = pytest.mark.xfail(strict=True, reason='the second event starts from a held seat '
-                          '(the bench\'s normal start) and misses: this core\'s release / '
-                          'open-loop phase is tuned for a release at zero flux')
+                          '(the bench\'s normal start) and misses: clf creeps onto the seat '
+                          'in about 22 ms from there (its slow -160 rad/s landing pole; 7 ms '
+                          'from a release at zero flux), past the 20 ms event limit; pi\'s '
+                          'preset onset is planned for a release at zero flux, so it arrives '
+                          'at about 1.2 m/s and bounces off (flatness copes, at 0.38 m/s)')
 
 
 @pytest.mark.parametrize('controller, model', [

@@ -23,6 +23,7 @@ from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.lockstep import ArrayPublisher, array_subscription
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
@@ -57,7 +58,8 @@ PARAMETERS = (
          'no measurement for this long: abort an event, coils safe (only a holding coil on)'),
 )
 _LOG_THROTTLE = 1.0
-# a reference may aim this far (m) past a seat, no further
+# a reference may aim this far (m) past a seat, no further; a measured
+# position further out is a sensor fault
 _Y_R_MARGIN = 1.0e-3
 
 
@@ -87,14 +89,16 @@ class ControllerNode(Node):
         self._withheld = None     # measurement not answered while waiting for a command
         self._auto_left = p['auto_cycles']
         self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
-        self._cmd_msg = VOLTAGE_COMMAND.message()
-        self._cmd_pub = self.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
+        # raw CDR on the fast lock-step path (emv_plant.lockstep), messages otherwise
+        self._cmd_pub = ArrayPublisher(self, VOLTAGE_COMMAND, EMV_QOS)
         self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
-        self.create_subscription(Float64MultiArray, MEASUREMENT.topic, self._on_measurement,
+        array_subscription(self, MEASUREMENT, self._on_measurement, EMV_QOS)
+        # feedforward before valve command: executors take ready subscriptions in
+        # creation order, and the supervisor's feedforward belongs to the event its
+        # next valve command starts (else, arriving together, it came one event late)
+        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
                                  EMV_QOS)
         self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self._on_valve_command,
-                                 EMV_QOS)
-        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
                                  EMV_QOS)
         self._last_seen = time.monotonic()
         self._timed_out = False
@@ -118,6 +122,9 @@ class ControllerNode(Node):
         self._timed_out = False
         if not all(map(math.isfinite, m[:5])):
             return self._reject('non_finite', f'measurement {m}')
+        if abs(m[MEASUREMENT.i_y]) > self.runner.core.model.y_seat + _Y_R_MARGIN or n != int(n):
+            # beyond the seats (the stroke's mechanical end) or not a sample index
+            return self._reject('out_of_range', f'measurement {m}')
         if not self._synced or (n == 0 and self._last_n > 0):
             self._resync(m)
         if n == self._last_n:           # the plant re-published: our command was lost
@@ -140,7 +147,7 @@ class ControllerNode(Node):
             self.get_logger().error(f'controller failed at sample {n}: {err}; coils off')
             self.rejected['controller_error'] += 1
             (u_l, u_u), record = (0.0, 0.0), None
-        self._last_cmd = VOLTAGE_COMMAND.pack((n, u_l, u_u), self._cmd_msg)
+        self._last_cmd = (n, u_l, u_u)
         self._cmd_pub.publish(self._last_cmd)
         if record is not None:
             self._publish_record(record)
@@ -152,8 +159,10 @@ class ControllerNode(Node):
         record = self.runner.resync(m[MEASUREMENT.i_y])
         self._last_n, self._last_cmd = -1, None
         if restarted:
-            # a commanded release sample counts the old plant's samples
-            self._pending = None
+            # a release commanded for a later sample counts the old plant's samples;
+            # one for sample 0 is the new plant's first event
+            if self._pending is not None and self._pending[2] > 0:
+                self._pending = None
             self.plant_restarts += 1
             self.get_logger().error('the plant restarted (sample 0 again): '
                                     f"{'event aborted, ' if record else ''}seat "
@@ -184,7 +193,7 @@ class ControllerNode(Node):
             f"no measurement for {self.params['measurement_timeout']} s after sample "
             f"{self._last_n}: {'event aborted, ' if record else ''}coils safe "
             f'(u_l = {u_l:.3g} V, u_u = {u_u:.3g} V)')
-        self._cmd_pub.publish(VOLTAGE_COMMAND.pack((self._last_n + 1, u_l, u_u)))
+        self._cmd_pub.publish((self._last_n + 1, u_l, u_u))
         if record is not None:
             self._publish_record(record)
 
@@ -220,8 +229,8 @@ class ControllerNode(Node):
             cycle, event, n_start = VALVE_COMMAND.unpack(msg)
         except FieldError as err:
             return self._reject(err.cause, err)
-        if self.runner.busy or self._pending is not None or event not in (-1.0, 1.0) \
-                or event == self.runner.seat:
+        # the seat is checked when the event starts: a plant restart may change it
+        if self.runner.busy or self._pending is not None or event not in (-1.0, 1.0):
             return self._reject('wrong_state', f'valve command {event} for cycle {cycle} while '
                                 f"{'in an event' if self.runner.busy else 'pending/holding'}"
                                 f' (seat {self.runner.seat})')

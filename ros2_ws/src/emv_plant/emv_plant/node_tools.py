@@ -8,7 +8,9 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
-__all__ = ['declare_specs', 'run_node', 'wall_timer']
+from emv_plant import lockstep
+
+__all__ = ['declare_specs', 'run_node', 'run_nodes', 'wall_timer']
 
 
 def wall_timer(node, period, callback):
@@ -32,31 +34,49 @@ def declare_specs(node, specs, runtime=()):
 
 
 def run_node(make_node, args=None, until=None, on_exit=None):
-    """``main()`` of a node executable.
+    """``main()`` of a node executable: :func:`run_nodes` with one node."""
+    return run_nodes([(make_node, until, on_exit)], args)
 
-    Creates the node with ``make_node()``; a ``ValueError`` from it (a bad
-    parameter) is printed as one line and gives exit code 2, with nothing
-    started.  Spins until shutdown (Ctrl-C, SIGTERM) or until ``until(node)``
-    is true; ``on_exit(node)`` runs before the node is destroyed.
+
+def run_nodes(components, args=None):
+    """``main()`` of an executable running one or more nodes in one process.
+
+    ``components`` holds ``(make_node, until, on_exit)`` per node.  The nodes
+    are created in that order; a ``ValueError`` (a bad parameter) is printed
+    as one line and gives exit code 2, with nothing started.  All nodes are
+    spun by one loop (:func:`emv_plant.lockstep.spin`: the fast lock-step
+    loop, or the stock executor) until shutdown (Ctrl-C, SIGTERM) or until
+    one ``until(node)`` is true; each ``on_exit(node)`` runs, in order, before
+    the nodes are destroyed.  ``until`` and ``on_exit`` may be None.
     """
     rclpy.init(args=args)
+    nodes = []
     try:
-        node = make_node()
+        for make_node, _, _ in components:
+            nodes.append(make_node())
     except ValueError as err:
         print(f'{sys.argv[0].rsplit("/", 1)[-1]}: {err}', file=sys.stderr)
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
         return 2
+    stops = [(until, node) for (_, until, _), node in zip(components, nodes) if until]
+    if len(stops) == 1:      # (checked after every callback: the common case kept cheap)
+        stop, stop_node = stops[0]
+        done = lambda: stop(stop_node)    # noqa: E731
+    else:
+        done = (lambda: any(until(node) for until, node in stops)) if stops else None
     try:
-        if until is None:
-            rclpy.spin(node)
-        else:
-            while rclpy.ok() and not until(node):
-                rclpy.spin_once(node, timeout_sec=0.05)
+        lockstep.spin(nodes, nodes[0].context, done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if on_exit is not None:
-            on_exit(node)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            for (_, _, on_exit), node in zip(components, nodes):
+                if on_exit is not None:
+                    on_exit(node)
+        finally:
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0

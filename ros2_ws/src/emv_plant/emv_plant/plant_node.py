@@ -14,12 +14,13 @@ import sys
 import time
 
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.lockstep import ArrayPublisher, ClockPublisher, array_subscription
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
@@ -39,21 +40,15 @@ class PlantNode(Node):
         self.plant = Plant(self.params)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        self._clock_pub = self.create_publisher(Clock, CLOCK, EMV_QOS)
-        self._meas_pub = self.create_publisher(type(MEASUREMENT.message()), MEASUREMENT.topic,
-                                               EMV_QOS)
-        self._truth_pub = self.create_publisher(type(PLANT_TRUTH.message()), PLANT_TRUTH.topic,
-                                                EMV_QOS)
-        self._contact_pub = self.create_publisher(type(PLANT_CONTACT.message()),
-                                                  PLANT_CONTACT.topic, EMV_QOS)
-        self._clock_msg = Clock()
-        self._meas_msg = MEASUREMENT.message()
-        self._truth_msg = PLANT_TRUTH.message()
-        self._contact_msg = PLANT_CONTACT.message()
+        # raw CDR on the fast lock-step path (emv_plant.lockstep), messages otherwise
+        self._clock_pub = ClockPublisher(self, CLOCK, EMV_QOS)
+        self._meas_pub = ArrayPublisher(self, MEASUREMENT, EMV_QOS)
+        self._truth_pub = ArrayPublisher(self, PLANT_TRUTH, EMV_QOS, PublisherEventCallbacks(
+            matched=self._on_truth_matched))
+        self._contact_pub = ArrayPublisher(self, PLANT_CONTACT, EMV_QOS)
         realtime = self.params['mode'] == 'realtime'
-        self.create_subscription(type(VOLTAGE_COMMAND.message()), VOLTAGE_COMMAND.topic,
-                                 self._on_realtime_command if realtime else self._on_command,
-                                 EMV_QOS)
+        array_subscription(self, VOLTAGE_COMMAND,
+                           self._on_realtime_command if realtime else self._on_command, EMV_QOS)
         self._last_progress = self.plant.sim.n
         # real time: last tick, and count / sum / sum of squares of the periods
         self._last_tick = None
@@ -130,6 +125,12 @@ class PlantNode(Node):
             self._publish_sample()
         self._last_progress = n
 
+    def _on_truth_matched(self, info):
+        # a late joiner (a recorder) gets the sample the plant waits at at once, not
+        # a republish_period later, when the run may have started without it
+        if info.current_count_change > 0 and self.plant.sim.n == self._last_progress:
+            self._publish_sample()
+
     def _on_set_parameters(self, params):
         for p in params:
             try:
@@ -145,18 +146,15 @@ class PlantNode(Node):
 
     def _publish_contacts(self, contacts):
         for c in contacts:
-            self._contact_pub.publish(PLANT_CONTACT.pack((c.t, c.v, float(c.seat)),
-                                                         self._contact_msg))
+            self._contact_pub.publish((c.t, c.v, float(c.seat)))
             self.get_logger().info(f"impact on {'upper' if c.seat > 0 else 'lower'} seat "
                                    f'at t = {c.t:.6f} s, v = {c.v:+.4f} m/s')
 
     def _publish_sample(self):
         sim = self.plant.sim
-        stamp = self._clock_msg.clock
-        stamp.sec, stamp.nanosec = divmod(round(sim.t * 1e9), 1_000_000_000)
-        self._clock_pub.publish(self._clock_msg)
-        self._truth_pub.publish(PLANT_TRUTH.pack(sim.truth(), self._truth_msg))
-        self._meas_pub.publish(MEASUREMENT.pack(self.plant.measurement(), self._meas_msg))
+        self._clock_pub.publish(sim.t)
+        self._truth_pub.publish(sim.truth())
+        self._meas_pub.publish(self.plant.measurement())
 
     def status(self):
         """The plant's counters and, in real time, the achieved period and jitter."""
