@@ -17,12 +17,21 @@ usage: scripts/run_testbench.sh [options]
   --gas-force-sign +|-  + opposes the opening (default), - aids it
   --noise on|off        seed 000 sensor noise (default off)
   --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
+  --driver              the hardware driver_node (real time) instead of the simulator;
+                        its parameters: emv_plant's config/driver.yaml
+  --fake-device         with --driver: a fake_device process (the model on files) on a
+                        temporary tree in /dev/shm (or on --sysfs-root DIR)
+  --sysfs-root DIR      with --driver: the driver's root of /sys and /dev (default /)
+  --sample-time S       with --driver: the real-time sample period (default 0.002 s)
+  --composed            plant, controller and supervisor in one process (emv_bringup's
+                        composed executable: one loop, same results); simulator only
   -h, --help            this text
 Writes DIR/bag (rosbag2, MCAP), DIR/summary.json, DIR/cycles.csv, DIR/*.png, DIR/logs/.
 EOF
 }
 
 cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 sign=1.0 noise=false out=""
+driver=false fake=false sysfs_root="" sample_time=0.002 composed=false
 while [ $# -gt 0 ]; do
   case "$1" in
     --cycles) cycles=$2; shift 2;;
@@ -36,6 +45,11 @@ while [ $# -gt 0 ]; do
     --noise) case "$2" in on) noise=true;; off) noise=false;;
                *) echo "run_testbench: --noise takes on or off" >&2; exit 2;; esac; shift 2;;
     --out) out=$2; shift 2;;
+    --driver) driver=true; shift;;
+    --composed) composed=true; shift;;
+    --fake-device) fake=true; shift;;
+    --sysfs-root) sysfs_root=$2; shift 2;;
+    --sample-time) sample_time=$2; shift 2;;
     -h|--help) usage; exit 0;;
     *) echo "run_testbench: unknown option $1" >&2; usage >&2; exit 2;;
   esac
@@ -43,6 +57,12 @@ done
 case "$cycles" in ''|*[!0-9]*) echo "run_testbench: --cycles takes a positive integer" >&2; exit 2;; esac
 case "$ramp" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-ramp takes newtons >= 0" >&2; exit 2;; esac
 [[ "$ramp" == *.* ]] || ramp="$ramp.0"
+if [ $driver = true ] && [ $composed = true ]; then
+  echo "run_testbench: --composed runs the simulator; not with --driver" >&2; exit 2
+fi
+if [ $driver = false ] && { [ $fake = true ] || [ -n "$sysfs_root" ]; }; then
+  echo "run_testbench: --fake-device and --sysfs-root need --driver" >&2; exit 2
+fi
 
 "$root/scripts/setup.sh" -q
 set +u   # colcon's setup.bash reads unset variables
@@ -88,12 +108,47 @@ echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $
      "(sign $sign), noise $noise, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $out"
 start recorder emv_bringup recorder_node --ros-args -p "output:=$out/bag"
 sleep 1 || true   # the recorder discovers the topics as they appear; give it a head start
-start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
-start controller emv_controller controller_node --ros-args --params-file "$config" \
-  -p "controller:=$controller"
-start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
-  -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
-  -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
+plant=plant timing=() watched=(plant controller recorder)
+if [ $composed = true ]; then   # one process, logged as the supervisor (it ends the run)
+  watched=(recorder)
+  start supervisor emv_bringup composed --ros-args --params-file "$config" \
+    -p "sensor_noise:=$noise" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
+    -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
+elif [ $driver = true ]; then   # real time: every node at the driver's sample period
+  plant=driver
+  # the fast transport is for lock-step; against the real-time driver it answered
+  # only about a fifth of the measurements (README, Hardware driver)
+  export EMV_TRANSPORT=${EMV_TRANSPORT:-stock}
+  timing=(-p "sample_time:=$sample_time")
+  driver_args=(--ros-args --params-file "$root/ros2_ws/install/emv_plant/share/emv_plant/config/driver.yaml"
+               -p "model:=$model" "${timing[@]}")
+  if [ $fake = true ]; then
+    if [ -z "$sysfs_root" ]; then   # a tmpfs: the fake replaces its files every sample
+      tmpbase=/dev/shm; [ -d "$tmpbase" ] || tmpbase=${TMPDIR:-/tmp}
+      sysfs_root=$(mktemp -d "$tmpbase/emv-fake.XXXXXX")
+      trap 'rm -rf "$sysfs_root"' EXIT
+    fi
+    start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
+      --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
+    for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
+    # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes
+    driver_args+=(-p direction:=sysfs -p current_limit:=24.0 -p watchdog_timeout:=0.25)
+  fi
+  [ -n "$sysfs_root" ] && driver_args+=(-p "root:=$sysfs_root")
+  start driver emv_plant driver_node "${driver_args[@]}"
+else
+  start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
+fi
+if [ $composed = false ]; then
+  # in real time a controller withholding its answers between events would trip the watchdog
+  start controller emv_controller controller_node --ros-args --params-file "$config" \
+    -p "controller:=$controller" "${timing[@]}" ${timing[@]:+-p wait_for_supervisor:=false}
+  start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
+    -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
+    -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
+    ${timing[@]:+-p plant_truth:=false}
+  watched[0]=$plant
+fi
 
 # no errexit while monitoring: a Ctrl-C also interrupts whatever the loop runs
 # (sleep, grep), and the trap, not that exit status, decides what happens
@@ -106,7 +161,7 @@ while :; do
     [ $status -eq 0 ] || echo "run_testbench: the supervisor failed (exit $status), see $out/logs/supervisor.log" >&2
     break
   fi
-  for name in plant controller recorder; do
+  for name in "${watched[@]}" ${pids[fake]:+fake}; do
     if ! kill -0 "${pids[$name]}" 2>/dev/null; then
       echo "run_testbench: $name died, see $out/logs/$name.log:" >&2
       tail -5 "$out/logs/$name.log" >&2
@@ -114,9 +169,9 @@ while :; do
     fi
   done
   [ $status -eq 0 ] && [ $interrupted -eq 0 ] || break
-  lines=$(grep -c ': cycle ' "$out/logs/supervisor.log" 2>/dev/null || true)
+  lines=$(grep -c 'ilc_supervisor\]: cycle ' "$out/logs/supervisor.log" 2>/dev/null || true)
   if [ "${lines:-0}" -gt "$shown" ]; then
-    grep ': cycle ' "$out/logs/supervisor.log" | sed -n "$((shown + 1)),${lines}p" \
+    grep 'ilc_supervisor\]: cycle ' "$out/logs/supervisor.log" | sed -n "$((shown + 1)),${lines}p" \
       | sed 's/.*: cycle /  cycle /'
     shown=$lines
   fi

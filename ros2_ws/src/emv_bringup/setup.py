@@ -23,6 +23,8 @@ setup(
     entry_points={'console_scripts': [
         'analyze = emv_bringup.analyze:main',
         'compare = emv_bringup.compare:main',
+        'composed = emv_bringup.composed:main',
+        'fault_drill = emv_bringup.fault_drill:main',
         'bag_recover = emv_bringup.recover:main',
         'recorder_node = emv_bringup.recorder_node:main',
         'replay = emv_bringup.replay:main',
