@@ -29,7 +29,7 @@ def _msg_class(msgtype):
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-def publish_bag(bag, rate=1.0, topics=None, wait=2.0):
+def publish_bag(bag, rate=1.0, topics=None, wait=5.0):
     """Publish the bag's messages again; returns per-topic counts published."""
     import rclpy
     from rclpy.duration import Duration
@@ -43,8 +43,10 @@ def publish_bag(bag, rate=1.0, topics=None, wait=2.0):
             conns = [c for c in reader.connections if topics is None or c.topic in topics]
             pubs = {c.topic: node.create_publisher(_msg_class(c.msgtype), c.topic, EMV_QOS)
                     for c in conns}
-            end = time.monotonic() + wait      # let subscribers discover the publishers
-            while time.monotonic() < end:
+            # let subscribers discover the publishers: until each has one, at most ``wait`` s
+            end = time.monotonic() + wait
+            while time.monotonic() < end and \
+                    any(p.get_subscription_count() == 0 for p in pubs.values()):
                 rclpy.spin_once(node, timeout_sec=0.05)
             t0_bag = t0_wall = None
             for conn, stamp, raw in reader.messages(connections=conns):
