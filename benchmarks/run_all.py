@@ -202,15 +202,21 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
             if probe is not None:
                 probe.close()
         finally:
-            for name in reversed(list(procs)):
-                _stop(procs[name])
-            texts = {name: _read(log) for name, log in logs.items()}
-            for log in logs.values():
-                log.close()
+            texts = _stop_all(procs, logs)
     problems = [f'{name} exited with {p.returncode}: {texts[name][-300:]}'
                 for name, p in procs.items() if p.returncode not in (0, None)]
     out['problems'] = problems
     return out
+
+
+def _stop_all(procs, logs):
+    """Stop ``procs`` in reverse start order; their logs' texts, logs closed."""
+    for name in reversed(list(procs)):
+        _stop(procs[name])
+    texts = {name: _read(log) for name, log in logs.items()}
+    for log in logs.values():
+        log.close()
+    return texts
 
 
 def learning_run(kind, domain, cycles, timeout=240.0):
@@ -242,11 +248,7 @@ def learning_run(kind, domain, cycles, timeout=240.0):
             time.sleep(0.1)
         wall = time.monotonic() - t_start
     finally:
-        for name in reversed(list(procs)):
-            _stop(procs[name])
-        texts = {name: _read(log) for name, log in logs.items()}
-        for log in logs.values():
-            log.close()
+        texts = _stop_all(procs, logs)
     stamps = [float(_LOG_TIME.search(line).group(1)) for line in texts[last].splitlines()
               if _LOG_TIME.search(line) and ('graph discovered' in line or
                                              f'cycle {cycles}/{cycles}' in line)]

@@ -91,16 +91,22 @@ def spin_for(executor, seconds):
         executor.spin_once(timeout_sec=0.02)
 
 
-def test_measurements_commands_and_emergency_stop_on_the_wire(ros_context, root):
+def driver_and_client(ctx, root):
+    """A driver_node on a static fake tree (5 s watchdog) and a Client, one executor."""
     static_tree(root)
-    node = DriverNode(context=ros_context, parameter_overrides=[
+    node = DriverNode(context=ctx, parameter_overrides=[
         Parameter('root', value=root), Parameter('calibration_file', value=CAL),
         Parameter('model', value='peterson2006'), Parameter('flux_source', value='none'),
         Parameter('sample_time', value=0.002), Parameter('watchdog_timeout', value=5.0)])
-    client = Client(ros_context)
-    ex = SingleThreadedExecutor(context=ros_context)
+    client = Client(ctx)
+    ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     ex.add_node(client)
+    return node, client, ex
+
+
+def test_measurements_commands_and_emergency_stop_on_the_wire(ros_context, root):
+    node, client, ex = driver_and_client(ros_context, root)
     try:
         spin_until(ex, lambda: len(client.meas) >= 3)
         m = client.meas[-1]
@@ -141,15 +147,7 @@ def test_measurements_commands_and_emergency_stop_on_the_wire(ros_context, root)
 def test_a_burst_of_100corrupt_commands_never_reaches_the_pwm(ros_context, root):
     """Issue 8's rogue publisher: the fault drill's 100 corrupt voltage commands."""
     from emv_bringup.fault_drill import corrupt_commands
-    static_tree(root)
-    node = DriverNode(context=ros_context, parameter_overrides=[
-        Parameter('root', value=root), Parameter('calibration_file', value=CAL),
-        Parameter('model', value='peterson2006'), Parameter('flux_source', value='none'),
-        Parameter('sample_time', value=0.002), Parameter('watchdog_timeout', value=5.0)])
-    client = Client(ros_context)
-    ex = SingleThreadedExecutor(context=ros_context)
-    ex.add_node(node)
-    ex.add_node(client)
+    node, client, ex = driver_and_client(ros_context, root)
     try:
         spin_until(ex, lambda: len(client.meas) >= 3)
         client.send((client.last_n(), 90.0, 0.0))
