@@ -337,6 +337,23 @@ def test_landing_softly():
         assert all(p['u_l'] == pytest.approx(hold_voltage(M)) for p in res.trace[k:])
 
 
+def test_landing_from_a_held_seat():
+    """On the bench an event starts with the releasing coil at its holding flux.
+    Landing drives that flux to zero by Eq. (16) from the end of step 1 on (the
+    paper applies Eq. (16) only once the hovering armature turned back; a
+    landing needs the spring's energy, not a brake): without it the lingering
+    flux held the armature back and it crept onto the seat in 22 ms, past the
+    controller node's 200-sample event limit.  Both directions land softly."""
+    for direction in ('open', 'close'):
+        c = core()
+        res = simulate_event(c, M, samples=200, settle=5, held=True, direction=direction)
+        assert res.contact is not None and abs(res.contact.v) < 0.1
+        assert res.contact.t < 0.015
+        k = [p['phase'] for p in res.trace].index('feedback')
+        releasing = [p['flux_other'] for p in res.trace]     # Vs, the upper coil
+        assert releasing[0] > 10 * c.flux_floor and abs(releasing[k + 10]) < 0.05 * releasing[0]
+
+
 # -- other models ------------------------------------------------------------------------
 
 def test_hoffmann2003_lands_but_cannot_hover():

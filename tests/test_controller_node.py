@@ -133,16 +133,16 @@ def test_bad_measurements_are_rejected_per_cause_and_not_answered(ros_context):
 
 
 _HELD = pytest.mark.xfail(strict=True, reason='the second event starts from a held seat '
-                          '(the bench\'s normal start) and misses: clf creeps onto the seat '
-                          'in about 22 ms from there (its slow -160 rad/s landing pole; 7 ms '
-                          'from a release at zero flux), past the 20 ms event limit; pi\'s '
-                          'preset onset is planned for a release at zero flux, so it arrives '
-                          'at about 1.2 m/s and bounces off (flatness copes, at 0.38 m/s)')
+                          '(the bench\'s normal start): pi with the paper\'s gains (2.5 A per '
+                          'mm of lag) arrives slower than planned, lags its reference and stalls '
+                          '0.3 mm short of the seat; with the preset timed from the release '
+                          'instead of placed by position it arrived at 1.2 m/s and bounced off. '
+                          'Flatness, on the same preset, lands at 0.08 m/s')
 
 
 @pytest.mark.parametrize('controller, model', [
     ('lqr', 'hoffmann2003'), ('posflux', 'peterson2006'),
-    pytest.param('clf', 'peterson2006', marks=_HELD), ('flatness', 'chung2007'),
+    ('clf', 'peterson2006'), ('flatness', 'chung2007'),
     pytest.param('pi', 'chung2007', marks=_HELD)])
 def test_every_controller_lands_through_the_nodes(ros_context, controller, model):
     """Each controller on its paper's model: an opening released at t = 0 and a

@@ -138,3 +138,34 @@ def test_closing_mirrors_opening(pi, landing):
     _assert_lands(res, pi, seat=1)
     assert res.contact.v == pytest.approx(-landing.contact.v, rel=1e-9)
     assert res.travel_time == pytest.approx(landing.travel_time, rel=1e-9)
+
+
+def test_a_landed_armature_stays_on_the_seat():
+    """The trajectory ends on the seat with the current that just balances the
+    spring; below the holding current within ``catch_gap`` of the seat the
+    armature touched and fell off again (the printed gains cannot pull it
+    back).  With the floor it is still seated 10 ms after the impact."""
+    for gap, stays in ((0.0, False), (0.3e-3, True)):
+        c = PICurrentController(M, 1.0e-4, SUPPLY, catch_gap=gap)
+        res = simulate_event(c, M, sample_time=1.0e-4, samples=150)
+        assert res.contact is not None and res.contact.seat == -1
+        assert (res.simulator.seat == -1 and abs(res.trace[-1]['y'] + M.y_seat) < 1e-9) is stays
+
+
+@pytest.mark.parametrize('controller', ['flatness', 'pi'])
+def test_preset_placed_by_position_from_a_held_seat(controller):
+    """From a held seat the armature leaves later and slower than from zero flux
+    (the release at -42 V takes about 1.8 ms); the preset starts where the plan
+    finds the armature at ``t_on``, not at ``t_on``.  Flatness then lands
+    softly; the PI, with the paper's weak gains, lags its reference and stalls
+    short of the seat (a known limitation of the baseline, README)."""
+    from emv_controller.registry import make_controller
+    c = make_controller(controller, M, 1.0e-4, SUPPLY)
+    res = simulate_event(c, M, sample_time=1.0e-4, samples=150, settle=5, held=True)
+    onset = next(r for r in res.trace if r['u_l'] > 0.0)
+    assert -onset['y'] == pytest.approx(c.x_on, abs=0.1e-3 + abs(onset['v']) * 1.0e-4)
+    assert res.trace[0]['i_u'] > 1.0 and onset['k'] > 20        # later than t_on = 2 ms
+    if controller == 'flatness':
+        assert res.contact is not None and abs(res.contact.v) < 0.1
+    else:
+        assert res.contact is None

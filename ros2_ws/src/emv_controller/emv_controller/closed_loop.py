@@ -11,7 +11,7 @@ from emv_plant.actuator import Actuator
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
 
-from emv_controller.base import Mirrored, Sample
+from emv_controller.base import Mirrored, Sample, hold_voltage
 
 __all__ = ['EventResult', 'simulate_event']
 
@@ -22,11 +22,12 @@ EventResult = namedtuple('EventResult', 'contact travel_time trace simulator')
 
 def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, direction='open',
                    samples=100, gas_force_peak=0.0, noise=False, seed=0, flux='measured',
-                   supply_voltage=None, settle=0):
+                   supply_voltage=None, settle=0, held=False):
     """Run ``core`` for one event from rest on the releasing seat.
 
     The plant starts released at t = 0 (no holding flux), as in the seed
-    papers.  Runs ``samples`` samples, or until ``settle`` samples after the
+    papers, or with ``held`` as on the bench: the releasing coil carries the
+    steady flux of :func:`~emv_controller.base.hold_voltage`.  Runs ``samples`` samples, or until ``settle`` samples after the
     first impact on the catching seat when ``settle`` > 0.
 
     Returns an :class:`EventResult`; ``trace`` holds, per sample, the true
@@ -36,6 +37,7 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
     if direction not in ('open', 'close'):
         raise ValueError(f"direction must be 'open' or 'close', got {direction!r}")
     sim = Simulator(model, sample_time, 'closed' if direction == 'open' else 'open',
+                    initial_hold_voltage=hold_voltage(model) if held else 0.0,
                     gas_force_peak=gas_force_peak)
     sensors = Sensors(model, noise, seed, flux=flux)
     actuator = Actuator(supply_voltage or model.default_supply)

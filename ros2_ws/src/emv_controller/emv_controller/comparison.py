@@ -2,7 +2,9 @@
 
 Runs :func:`emv_controller.closed_loop.simulate_event` (no ROS, no noise, no
 gas force, no learning: the inner loop as designed) and prints a Markdown
-table of impact velocity, travel time, peak voltage and coil energy.
+table of impact velocity, travel time, peak voltage and coil energy; from
+a release at zero flux as in the papers, or with ``--held`` from a seat
+held at the holding flux, as every event on the bench starts.
 """
 
 import argparse
@@ -15,7 +17,7 @@ from emv_plant.models import MODELS, make_model
 __all__ = ['compare', 'main']
 
 
-def compare(controllers=None, models=None, sample_time=1e-4, samples=150):
+def compare(controllers=None, models=None, sample_time=1e-4, samples=150, held=False):
     """Rows ``(controller, model, direction, v_c, travel, peak_v, energy, note)``."""
     rows = []
     for cname in controllers or sorted(CONTROLLERS):
@@ -29,7 +31,7 @@ def compare(controllers=None, models=None, sample_time=1e-4, samples=150):
             for direction in ('open', 'close'):
                 try:
                     r = simulate_event(core, model, sample_time=sample_time,
-                                       direction=direction, samples=samples)
+                                       direction=direction, samples=samples, held=held)
                 except (ValueError, ArithmeticError) as err:
                     rows.append((cname, mname, direction, None, None, None, None, str(err)))
                     continue
@@ -59,8 +61,12 @@ def main(argv=None):
     ap = argparse.ArgumentParser(prog='compare_controllers', description=__doc__)
     ap.add_argument('--controllers', help='comma-separated (default all)')
     ap.add_argument('--models', help='comma-separated (default all)')
+    ap.add_argument('--held', action='store_true',
+                    help='start from a held seat instead of a release at zero flux')
+    ap.add_argument('--samples', type=int, default=150, help='samples per event (default 150)')
     a = ap.parse_args(argv)
-    rows = compare(a.controllers and a.controllers.split(','), a.models and a.models.split(','))
+    rows = compare(a.controllers and a.controllers.split(','), a.models and a.models.split(','),
+                   samples=a.samples, held=a.held)
     print(markdown(rows))
     return 0
 

@@ -284,9 +284,10 @@ def design_trajectory(flat, x0, v0, i0, duration=_DURATION, v_land_max=0.1, v_ma
 
 
 def preset_onset(model, x0, i0, voltage, t_on=None):
-    """Onset (s after release) of ``voltage`` on the catching coil so that it
-    carries ``i0`` when the armature reaches ``x0`` (catch frame), and the
-    armature's speed (m/s) there.
+    """Onset of ``voltage`` on the catching coil so that it carries ``i0`` when
+    the armature reaches ``x0`` (catch frame): ``(t_on, x_on, v0)``, the onset
+    in s after the release, the armature's position then (catch frame, m) and
+    its speed (m/s) at ``x0``.
 
     Shooting on ``model.derivatives`` (upper coil off, released from rest at
     the upper seat) with ``solve_ivp`` and ``brentq``; onset 0 when even an
@@ -313,12 +314,12 @@ def preset_onset(model, x0, i0, voltage, t_on=None):
             raise ValueError(f'{model.name}: the preset pulls the armature back')
         s = sol.y_events[0][0]
         return model.currents(s)[0] - i0, -float(s[1])
-    if t_on is not None:
-        return float(t_on), arrival(float(t_on))[1]
-    t_on = 0.0
-    if arrival(0.0)[0] > 0.0:
-        t_on = brentq(lambda t: arrival(t)[0], 0.0, t_free * (1.0 - 1e-6), xtol=1e-9)
-    return t_on, arrival(t_on)[1]
+    if t_on is None:
+        t_on = 0.0
+        if arrival(0.0)[0] > 0.0:
+            t_on = brentq(lambda t: arrival(t)[0], 0.0, t_free * (1.0 - 1e-6), xtol=1e-9)
+    t_on = float(t_on)
+    return t_on, -float(free.sol(t_on)[0]), arrival(t_on)[1]
 
 
 class VelocityFilter:
@@ -380,8 +381,9 @@ class EndControl(EventController):
 
     Release (``release_voltage``: minus the supply on the upper coil while it
     carries current, then 0; the paper simply switches it off), open-loop
-    preset on the catching coil (``Feedforward.u_pre``, else ``u_on`` from
-    ``t_on``; phase 'release' while it is off), switch to
+    preset on the catching coil (``Feedforward.u_pre``, else ``u_on`` once the
+    position estimate passes ``x_on``, where the planned onset ``t_on`` finds
+    an armature released at zero flux; phase 'release' while it is off), switch to
     :meth:`feedback` when the position estimate reaches the planned start
     ``x0`` (the trajectory clock starts at the interpolated crossing), landed
     when the estimate rests within 10 um of the seat for 3 samples; then the
@@ -404,8 +406,8 @@ class EndControl(EventController):
         self.flat = FlatMap(self.model)
         self.x0 = self.model.y_seat - float(start_gap)
         self.u_on = self.supply if u_pre is None else float(u_pre)
-        self.t_on, v_arrive = preset_onset(self.model, self.x0, float(i0), self.u_on,
-                                           None if u_pre is None else 0.0)
+        self.t_on, self.x_on, v_arrive = preset_onset(self.model, self.x0, float(i0), self.u_on,
+                                                      None if u_pre is None else 0.0)
         self.v0 = v_arrive if v0 is None else float(v0)
         self.trajectory = design_trajectory(self.flat, self.x0, self.v0, float(i0),
                                             float(duration), float(v_land_max), self.supply)
@@ -425,12 +427,19 @@ class EndControl(EventController):
         self._near = 0
         self.signals = {}
 
-    def _preset(self, k):
+    def _preset(self, k, x, v):
         ff = self.feedforward
         if ff is not None and len(ff.u_pre):
             return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
-        # the onset falls inside a sample: that sample gets the duty cycle
-        return self.u_on * min(max((k + 1) - self.t_on / self.sample_time, 0.0), 1.0)
+        # the planned onset as a position, not a time: from a held seat the
+        # armature leaves later and slower than from zero flux (a time onset
+        # then pulls in early: the PI hit at 1.2 m/s); the crossing falls
+        # inside a sample, which gets the duty cycle
+        if x >= self.x_on:
+            return self.u_on
+        if v <= 0.0:
+            return 0.0
+        return self.u_on * min(max(1.0 - (self.x_on - x) / (v * self.sample_time), 0.0), 1.0)
 
     def _offset(self, j, y_d):
         """Catch-frame offset ``x_r - x_d`` of ``Feedforward.y_r[j]`` (wire frame)."""
@@ -461,7 +470,8 @@ class EndControl(EventController):
         """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
         x, v, acc, i_c = self._estimate(s)
         if self.phase in ('release', 'preset'):
-            self.phase = 'preset' if self._preset(s.k) else 'release'
+            u_pre = self._preset(s.k, x, v)
+            self.phase = 'preset' if u_pre else 'release'
             if x >= self.x0:
                 self.phase = 'feedback'
                 self.switch_index = s.k
@@ -485,7 +495,7 @@ class EndControl(EventController):
         elif self.phase == 'landed':
             u_l = self.clip(self._hold(x, i_c))
         else:
-            u_l = self.clip(self._preset(s.k))
+            u_l = self.clip(u_pre)
         self.signals = {'y_hat': -x, 'v_hat': -v, 'a_hat': -acc, 'y_d': y_d, 'y_r': y_r,
                         'i_d': i_d, 'i_c': i_c, 'tau': tau, **self.extra_signals()}
         return u_l, self.release_voltage(s)

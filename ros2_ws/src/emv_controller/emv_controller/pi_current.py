@@ -53,6 +53,12 @@ class PICurrentController(EndControl):
     current_bandwidth : float
         Inner current loop bandwidth times the sample time (default 0.5: the
         current error halves each sample).
+    catch_gap : float
+        Within this gap (m) of the seat the current command is at least the
+        holding current (``hold_voltage``): the trajectory ends on the seat
+        with the current that just balances the spring, and an armature that
+        touches with less fell off the seat again (the PI's gains are too
+        small to pull it back).  0 disables it.
     start_gap, v0, i0, duration, v_land_max, u_pre, position_noise, force_noise
         Reference trajectory, preset and filter, as for
         :class:`emv_controller.flatness.FlatnessController`.
@@ -67,7 +73,7 @@ class PICurrentController(EndControl):
     def __init__(self, model, sample_time, supply_voltage, kp=2500.0, ki=350.0,
                  current_feedforward=True, current_bandwidth=0.5, start_gap=1.45e-3, v0=None,
                  i0=8.9, duration=_DURATION, v_land_max=0.1, u_pre=None,
-                 position_noise=3.0e-5, force_noise=20.0):
+                 position_noise=3.0e-5, force_noise=20.0, catch_gap=0.3e-3):
         super().__init__(model, sample_time, supply_voltage)
         if not 0.0 < current_bandwidth <= 1.0:
             raise ValueError(f'current_bandwidth must be in (0, 1] per sample, '
@@ -75,6 +81,9 @@ class PICurrentController(EndControl):
         self.kp, self.ki = float(kp), float(ki)
         self.current_feedforward = bool(current_feedforward)
         self.w_c = float(current_bandwidth) / self.sample_time
+        if not catch_gap >= 0.0:
+            raise ValueError(f'catch_gap must be >= 0 m, got {catch_gap}')
+        self.catch_gap = float(catch_gap)
         self._design(start_gap, v0, i0, duration, v_land_max, u_pre, position_noise,
                      force_noise, 1.0)
         self.start()
@@ -92,10 +101,14 @@ class PICurrentController(EndControl):
         self._int_e += e * ts
         i_ff = self.trajectory.current(tau) if self.current_feedforward else 0.0
         i_cmd = max(i_ff + self.kp * e + self.ki * self._int_e, 0.0)
+        if self.flat.y_seat - x < self.catch_gap:
+            i_cmd = max(i_cmd, self.i_hold)
         self.i_cmd = i_cmd
         # current at the next sample: the error shrinks by the factor 1 - w_c T
         i_next = (self.trajectory.current(tau + ts) if self.current_feedforward else 0.0) \
             + self.kp * e + self.ki * self._int_e
+        if self.flat.y_seat - x < self.catch_gap:
+            i_next = max(i_next, self.i_hold)
         err = i_cmd - i_c
         i_target = max(i_next - (1.0 - self.w_c * ts) * err, 0.0)
         # the flux step that gets there (Eq. (5)), at the position predicted for then
