@@ -250,6 +250,35 @@ def test_records_every_topic_without_loss(ros_context, tmp_path):
         assert stamps == sorted(stamps)
 
 
+def test_sweep_writes_what_no_executor_was_told_of(ros_context, tmp_path):
+    # rclpy 7.1's EventsExecutor once left a message of a slow topic unrecorded
+    # (CI): the sweep takes what waits in a reader whether or not an executor
+    # was notified.  Here no executor runs at all.
+    pub = Publisher(ros_context)
+    node = RecorderNode(context=ros_context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'bag')),
+        Parameter('topics_exclude', value=['/debug/*', DIAGNOSTICS, CLOCK])])
+    try:
+        end = time.monotonic() + 15.0
+        while pub.meas.get_subscription_count() == 0 or pub.truth.get_subscription_count() == 0:
+            assert time.monotonic() < end, 'the recorder did not subscribe'
+            time.sleep(0.02)
+        for k in range(5):
+            pub.sample(k)
+        for p in (pub.meas, pub.truth):
+            assert p.wait_for_all_acked(Duration(seconds=10))
+        assert node.bag.counts() == {MEASUREMENT.topic: 0, PLANT_TRUTH.topic: 0}
+        node.sweep()
+        assert node.bag.counts() == {MEASUREMENT.topic: 5, PLANT_TRUTH.topic: 5}
+        assert node.status()['swept'] == {MEASUREMENT.topic: 5, PLANT_TRUTH.topic: 5}
+    finally:
+        node.close()
+        node.destroy_node()
+        pub.destroy_node()
+    msgs, _ = read_rosbags(tmp_path / 'bag')
+    assert [tuple(v) for _, v in msgs[MEASUREMENT.topic]] == [measurement(k) for k in range(5)]
+
+
 def test_sim_time_stamps_from_clock(ros_context, tmp_path):
     bag = tmp_path / 'bag'
     rec = InProcess(ros_context, output=str(bag), timestamp='sim', discovery_period=0.05,

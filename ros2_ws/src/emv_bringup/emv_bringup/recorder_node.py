@@ -9,6 +9,11 @@ go into the bag.  A topic that gains a best-effort publisher while subscribed
 reliably is re-subscribed best effort.  Messages are stamped with the wall
 clock at receipt, or with ``timestamp:=sim`` with the last /clock received.
 
+Every ``_TICK`` a sweep takes what is still queued in each subscription's
+reader: rclpy 7.1's EventsExecutor left one of four /emv/cycle_metrics
+messages unrecorded in CI (the supervisor had published it and was still
+alive), so what it is not told of is written anyway, a little later.
+
 SIGINT / SIGTERM stop the recording after a drain (until nothing arrives for
 one ``_TICK`` or ``drain_timeout`` passes), close the bag (also on any error,
 in ``finally``) and log the per-topic counts; a second signal stops at once.
@@ -23,7 +28,7 @@ import signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, namedtuple
 from datetime import datetime
 from pathlib import Path
 
@@ -37,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from emv_bringup.bag import Bag, BagError, qos_from_profile, subscription_policy
+from emv_plant.lockstep import waiting_taker
 from emv_plant.contract import CLOCK
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.node_tools import declare_specs, wall_timer
@@ -111,6 +117,11 @@ def spin_until_done(node, executor):
         executor.spin_until_future_complete(node.done, timeout_sec=1.0)
 
 
+#: a recorded topic: its subscription, whether reliable, the writing callback,
+#: and the sweep's take (None without the pinned rclpy internals)
+_Recorded = namedtuple('_Recorded', 'subscription reliable callback take')
+
+
 class RecorderNode(Node):
     """Discover, subscribe raw and write; ``done`` completes once stopped and drained."""
 
@@ -132,10 +143,11 @@ class RecorderNode(Node):
                                  f"allowed: {PARAMETERS[0].allowed}") from err
         self.stop_event = stop_event or threading.Event()
         self.done = Future()
-        self._subs = {}         # topic -> (subscription, reliable)
+        self._subs = {}         # topic -> _Recorded
         self._skipped = set()   # topics (or topic types) warned about once
         self._clock_ns = 0      # last /clock, for timestamp = sim
         self.lost = Counter()   # topic -> messages the middleware reports lost
+        self.swept = Counter()  # topic -> messages written by the sweep
         # rclpy 7.1's EventsExecutor deadlocks in take_event when a QoS event
         # (message lost) fires under load: no event handlers with it
         self.event_handlers = p['executor'] != 'events'
@@ -179,15 +191,15 @@ class RecorderNode(Node):
             self._start(topic, types[0], infos)
 
     def _check_reliability(self, topic, sub, infos):
-        subscription, reliable = sub
-        if reliable and not subscription_policy([qos_from_profile(i.qos_profile)
-                                                 for i in infos])[0]:
+        if sub.reliable and not subscription_policy([qos_from_profile(i.qos_profile)
+                                                     for i in infos])[0]:
             self.get_logger().warning(f'{topic}: a best-effort publisher joined; '
                                       're-subscribing best effort')
-            self.destroy_subscription(subscription)
+            self._sweep_one(topic, sub)
+            self.destroy_subscription(sub.subscription)
             conn = self.bag.connections[topic]
-            self._subs[topic] = (self._subscribe(topic, conn, message_class(conn.msgtype),
-                                                 False, False), False)
+            self._subs[topic] = self._subscribe(topic, conn, message_class(conn.msgtype),
+                                                False, False)
 
     def _start(self, topic, msgtype, infos):
         try:
@@ -206,7 +218,7 @@ class RecorderNode(Node):
         except BagError as err:
             return self._skip_once(topic, f'not recording {topic}: {err}')
         reliable, latched = subscription_policy(offered)
-        self._subs[topic] = (self._subscribe(topic, conn, cls, reliable, latched), reliable)
+        self._subs[topic] = self._subscribe(topic, conn, cls, reliable, latched)
         self.get_logger().info(f"recording {topic} [{msgtype}] "
                                f"{'reliable' if reliable else 'best effort'}"
                                f"{', transient local' if latched else ''}")
@@ -222,8 +234,21 @@ class RecorderNode(Node):
                 message_lost=lambda info: self._on_lost(topic, info))
         else:
             events = SubscriptionEventCallbacks(use_default_callbacks=False)
-        return self.create_subscription(cls, topic, self._callback(topic, conn, cls), qos,
-                                        event_callbacks=events, raw=True)
+        callback = self._callback(topic, conn, cls)
+        sub = self.create_subscription(cls, topic, callback, qos, event_callbacks=events,
+                                       raw=True)
+        return _Recorded(sub, reliable, callback, waiting_taker(sub))
+
+    def _sweep_one(self, topic, sub):
+        if sub.take is not None:
+            while (data := sub.take()) is not None:
+                self.swept[topic] += 1
+                sub.callback(data)
+
+    def sweep(self):
+        """Write what waits in any subscription's queue (executor told or not)."""
+        for topic, sub in self._subs.items():
+            self._sweep_one(topic, sub)
 
     def _on_lost(self, topic, info):
         self.lost[topic] += info.total_count_change
@@ -250,6 +275,7 @@ class RecorderNode(Node):
         lost = sum(self.lost.values())
         return {'bag': str(self.bag.path), 'topics': len(counts),
                 'messages': sum(counts.values()), 'lost': dict(self.lost),
+                'swept': dict(self.swept),
                 'warning': f'{lost} message(s) reported lost by the middleware' if lost else ''}
 
     # -- stopping ---------------------------------------------------------------
@@ -261,7 +287,10 @@ class RecorderNode(Node):
         self.stop_event.set()
 
     def _on_tick(self):
-        if not self.stop_event.is_set() or self.done.done():
+        if self.done.done():
+            return
+        self.sweep()
+        if not self.stop_event.is_set():
             return
         total = sum(self.bag.counts().values())
         now = time.monotonic()
@@ -277,6 +306,7 @@ class RecorderNode(Node):
         self.bag.close()
         lines = [f'bag {self.bag.path} closed: {sum(counts.values())} messages'] + [
             f'  {topic}: {n}' + (f' ({self.lost[topic]} lost)' if self.lost[topic] else '')
+            + (f' ({self.swept[topic]} by the sweep)' if self.swept[topic] else '')
             for topic, n in sorted(counts.items())]
         if self.context.ok():
             self.get_logger().info('\n'.join(lines))

@@ -47,7 +47,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 __all__ = ['ArrayMessage', 'ArrayPublisher', 'ClockPublisher', 'InternalsChanged', 'RCLPY_VERSION',
            'array_subscription', 'check_internals', 'decode_array', 'encode_array', 'fast',
-           'intra_process', 'spin']
+           'intra_process', 'spin', 'waiting_taker']
 
 #: the rclpy release whose internals this module uses
 RCLPY_VERSION = '7.1.6'
@@ -285,6 +285,23 @@ def array_subscription(node, layout, callback, qos):
     decode = _FixedCodec(layout).decode
     return node.create_subscription(Float64MultiArray, layout.topic,
                                     lambda raw: callback(decode(raw)), qos, raw=True)
+
+
+def waiting_taker(subscription):
+    """A function that takes one message already in ``subscription``'s reader
+    queue (bytes for a raw subscription) or returns None, whether or not an
+    executor was told of it; None when the pinned internals are missing.
+    For the recorder's sweep (see :mod:`emv_bringup.recorder_node`)."""
+    try:
+        check_internals()
+    except InternalsChanged:
+        return None
+    handle, msg_type, raw = subscription.handle, subscription.msg_type, subscription.raw
+
+    def take():
+        got = handle.take_message(msg_type, raw)
+        return None if got is None else got[0]
+    return take
 
 
 # -- the loop ----------------------------------------------------------------------
