@@ -10,9 +10,10 @@ reliably is re-subscribed best effort.  Messages are stamped with the wall
 clock at receipt, or with ``timestamp:=sim`` with the last /clock received.
 
 Every ``_TICK`` a sweep takes what is still queued in each subscription's
-reader: rclpy 7.1's EventsExecutor left one of four /emv/cycle_metrics
-messages unrecorded in CI (the supervisor had published it and was still
-alive), so what it is not told of is written anyway, a little later.
+reader, whether or not the executor was told of it: a CI bag once lacked one
+of four /emv/cycle_metrics messages that the supervisor had published and
+was alive to re-send (not reproduced in 40 runs since); a message left in
+the reader without a notification is written anyway, a little later.
 
 SIGINT / SIGTERM stop the recording after a drain (until nothing arrives for
 one ``_TICK`` or ``drain_timeout`` passes), close the bag (also on any error,
