@@ -90,3 +90,20 @@ def test_designs_from_the_model_it_is_given():
     other = LQRObserverController(make_model('peterson2006'), 1e-4, 180.0)
     assert other.u_eq == pytest.approx(1.56, abs=0.01)     # holds 632 N at the seat
     assert not np.allclose(other.K, LQRObserverController(MODEL, 1e-4, 200.0).K)
+
+
+def test_an_armature_turning_back_before_y_fb_is_caught():
+    """From a held seat on peterson2006 the release takes 1.6 ms (the holding
+    flux against the 180 V supply) and the armature turns back 2 um short of
+    the -3.70 mm switch: as printed (feedback only from Y <= Y_fb) the event
+    never switches and the armature swings on.  With ``turn_switch`` the
+    feedback starts at the turning point and lands it."""
+    m = make_model('peterson2006')
+    for turn, lands in ((False, False), (True, True)):
+        c = LQRObserverController(m, 1e-4, m.default_supply, turn_switch=turn)
+        res = simulate_event(c, m, samples=200, held=True)
+        assert (res.contact is not None and res.contact.seat == -1) is lands
+        if lands:
+            assert c.y_fb > c.y_switch and c.v_fb >= 0.0
+        else:
+            assert c.switch_index is None

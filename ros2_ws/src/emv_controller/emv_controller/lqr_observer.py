@@ -69,13 +69,20 @@ class LQRObserverController(EventController):
     recatch_gap : float
         A landed armature whose estimate moves this far off the seat (m) is
         caught again by the feedback; raise it above the position noise.
+    turn_switch : bool
+        Also switch to the feedback when the estimate turns back past
+        mid-stroke before reaching ``y_fb`` (not in the paper: there such an
+        event is lost; from a held seat on peterson2006 the armature turned
+        2 um short of -3.70 mm and swung on for ever).  Eq. (9) then steps
+        the reference to the seat (``V_fb >= 0``).
     """
 
     name = 'lqr'
     reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
-                 observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5):
+                 observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5,
+                 turn_switch=True):
         super().__init__(model, sample_time, supply_voltage)
         lin = linearise_at_contact(model)
         self.lin = lin
@@ -103,6 +110,7 @@ class LQRObserverController(EventController):
         self._kc = tuple(sum(kvec[i] * self._cd[i][j] for i in range(3)) for j in range(3))
         self.beyond = float(beyond)
         self.recatch_gap = float(recatch_gap)
+        self.turn_switch = bool(turn_switch)
         self.u_eq = lin.u0
         self.preset_voltage = lin.u0 if u_pre is None else float(u_pre)
         self.u_hold = hold_voltage(model)
@@ -152,7 +160,8 @@ class LQRObserverController(EventController):
         if self.phase in ('release', 'preset'):
             self.phase = 'preset'
             x_hat = [cz[i] + dd[i][1] * y_dev for i in range(3)]
-            if x_hat[0] + self.lin.y0 <= self.y_switch:
+            y_hat = x_hat[0] + self.lin.y0
+            if y_hat <= self.y_switch or (self.turn_switch and y_hat < 0.0 and x_hat[1] >= 0.0):
                 self.phase = 'feedback'
                 self.switch_index = s.k
                 self.y_fb = x_hat[0] + self.lin.y0
