@@ -404,7 +404,8 @@ class SontagController(EventController):
             du, lfv, lgv, clf = self.feedback_voltage(x, f, g)
             u_fb = u0 + du
             u_a = saturation_logic(u_fb, lam_a, self.supply, self.flux_floor)
-            # Eq. (16) on the other coil (the releasing one: once the armature turned)
+            # Eq. (16) on the other coil (the releasing one): once the hovering
+            # armature turned, at once when landing (it needs the spring's energy)
             self._decay = self._decay or sg < 0 or v_wire >= 0.0 or not self.hover
             u_o = -self.flux_decay_gain * lam_o if self._decay else 0.0
             u_l, u_u = (u_a, u_o) if sg > 0 else (u_o, u_a)

@@ -27,8 +27,9 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
 
     The plant starts released at t = 0 (no holding flux), as in the seed
     papers, or with ``held`` as on the bench: the releasing coil carries the
-    steady flux of :func:`~emv_controller.base.hold_voltage`.  Runs ``samples`` samples, or until ``settle`` samples after the
-    first impact on the catching seat when ``settle`` > 0.
+    steady flux of :func:`~emv_controller.base.hold_voltage`.  Runs
+    ``samples`` samples, or until ``settle`` samples after the first impact
+    on the catching seat when ``settle`` > 0.
 
     Returns an :class:`EventResult`; ``trace`` holds, per sample, the true
     ``y``, ``v``, the applied ``u_l``, ``u_u`` and the core's ``phase`` and

@@ -164,7 +164,7 @@ class LQRObserverController(EventController):
             if y_hat <= self.y_switch or (self.turn_switch and y_hat < 0.0 and x_hat[1] >= 0.0):
                 self.phase = 'feedback'
                 self.switch_index = s.k
-                self.y_fb = x_hat[0] + self.lin.y0
+                self.y_fb = y_hat
                 self.v_fb = x_hat[1]
         y_r = y_d = math.nan
         if self.phase == 'landed' and not self._holding:

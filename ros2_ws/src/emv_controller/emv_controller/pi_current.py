@@ -100,15 +100,13 @@ class PICurrentController(EndControl):
         e = ref[0] + off - x                       # lag behind the reference (m)
         self._int_e += e * ts
         i_ff = self.trajectory.current(tau) if self.current_feedforward else 0.0
-        i_cmd = max(i_ff + self.kp * e + self.ki * self._int_e, 0.0)
-        if self.flat.y_seat - x < self.catch_gap:
-            i_cmd = max(i_cmd, self.i_hold)
-        self.i_cmd = i_cmd
+        i_pi = self.kp * e + self.ki * self._int_e
+        i_cmd = max(i_ff + i_pi, 0.0)
         # current at the next sample: the error shrinks by the factor 1 - w_c T
-        i_next = (self.trajectory.current(tau + ts) if self.current_feedforward else 0.0) \
-            + self.kp * e + self.ki * self._int_e
-        if self.flat.y_seat - x < self.catch_gap:
-            i_next = max(i_next, self.i_hold)
+        i_next = (self.trajectory.current(tau + ts) if self.current_feedforward else 0.0) + i_pi
+        if fl.y_seat - x < self.catch_gap:          # near the seat: at least the holding current
+            i_cmd, i_next = max(i_cmd, self.i_hold), max(i_next, self.i_hold)
+        self.i_cmd = i_cmd
         err = i_cmd - i_c
         i_target = max(i_next - (1.0 - self.w_c * ts) * err, 0.0)
         # the flux step that gets there (Eq. (5)), at the position predicted for then
