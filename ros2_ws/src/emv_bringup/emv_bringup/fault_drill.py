@@ -32,6 +32,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
+from emv_controller.base import PHASES
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
 
@@ -55,11 +56,13 @@ class Monitor(Node):
 
     def __init__(self, context, drop_every=0, duplicate_every=0):
         super().__init__('fault_drill', context=context)
-        self.metrics, self.feedforwards, self.health = [], [], {}
+        self.metrics, self.feedforwards, self.records, self.health = [], [], [], {}
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic, lambda m: self.metrics.append(
             (time.monotonic(), dict(zip(CYCLE_METRICS.fields, m.data)))), EMV_QOS)
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, lambda m: self.feedforwards.append(
             (time.monotonic(), FEEDFORWARD.unpack(m))), EMV_QOS)
+        self.create_subscription(Float64MultiArray, EVENT_RECORD.topic, lambda m: self.records.append(
+            (time.monotonic(), EVENT_RECORD.unpack(m))), EMV_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics, 10)
         self.rogue = self.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
         self.clock = self.create_publisher(Clock, CLOCK, 10)
@@ -235,20 +238,48 @@ def controller_restart(graph):
                   f'skipped {[(c, r) for c, _, r in skipped]}', problems)
 
 
+def _applied_feedforward(header, rows):
+    """What the controller applied in one event record: ``(u_pre, y_r)``, the
+    catching coil's preset voltage by sample and the reference by sample from
+    the switch until the first landing (wire coordinates)."""
+    h, smp = EVENT_RECORD.header, EVENT_RECORD.samples
+    u = smp.i_u_l if header[h.i_event] < 0 else smp.i_u_u
+    phases = [PHASES[int(r[smp.i_phase])] for r in rows]
+    u_pre = {int(r[smp.i_k]): r[u] for r, p in zip(rows, phases) if p == 'preset'}
+    y_r = {}
+    for r, p in zip(rows, phases):
+        if p == 'feedback':
+            y_r[int(r[smp.i_k] - header[h.i_switch_index])] = r[smp.i_y_r]
+        elif y_r:
+            break       # landed (a re-caught armature tracks the seat, not y_r)
+    return u_pre, y_r
+
+
 def supervisor_restart(graph):
-    """The supervisor is killed mid-run and restarted; it resumes from its state file."""
+    """The supervisor is killed mid-run and restarted; it resumes from its state file.
+
+    Checked on what the (never restarted) controller applied in the resumed
+    cycle, from its event record: the drill's own subscription may discover
+    the new supervisor's publishers only after the few cycles it has left."""
     t_kill, t_up, report, problems, state = _kill_and_restart(
         graph, 'supervisor', 0.3, lambda: json.loads(graph.state_file.read_text()))
-    first = next((ff for when, ff in graph.monitor.feedforwards if when > t_up), None)
-    if first is None:
-        problems.append('no feedforward after the restart')
+    h = EVENT_RECORD.header
+    record = next((rec for when, rec in graph.monitor.records
+                   if when > t_up and int(rec[0][h.i_cycle]) == state['cycle']), None)
+    if record is None:
+        problems.append('no event record of the resumed cycle')
     else:
-        (_, event), u_pre, y_r = first
-        saved = state['learners'][str(int(event))]
+        header, rows = record
+        event = int(header[h.i_event])
+        saved = state['learners'][str(event)]
+        u_pre, y_r = _applied_feedforward(header, rows)
         # the learner keeps the opening frame; a closing event's y_r is mirrored on the wire
-        if [u for (u,) in u_pre] != saved['u_pre'] or \
-                [y for (y,) in y_r] != [-event * y for y in saved['y_r']]:
-            problems.append('the resumed feedforward is not the one in the state file')
+        want_u = saved['u_pre']
+        want_y = [-event * y for y in saved['y_r']]
+        if not u_pre or not y_r or \
+                any(u != want_u[min(k, len(want_u) - 1)] for k, u in u_pre.items()) or \
+                any(y != want_y[min(j, len(want_y) - 1)] for j, y in y_r.items()):
+            problems.append('the resumed cycle did not apply the feedforward of the state file')
         if saved['cycle'] == 0:
             problems.append('nothing had been learned before the kill')
     lost = len(report.get('skipped', [])) - len(state['skipped'])
