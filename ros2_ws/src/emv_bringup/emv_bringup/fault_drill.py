@@ -54,8 +54,11 @@ def node_command(pkg, exe):
 class Monitor(Node):
     """The drill's own node: watches the run; relay and rogue publisher on request."""
 
+    #: node name; the supervisor waits for it (``wait_for_subscribers``)
+    NAME = 'fault_drill'
+
     def __init__(self, context, drop_every=0, duplicate_every=0):
-        super().__init__('fault_drill', context=context)
+        super().__init__(self.NAME, context=context)
         self.metrics, self.feedforwards, self.records, self.health = [], [], [], {}
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic, lambda m: self.metrics.append(
             (time.monotonic(), dict(zip(CYCLE_METRICS.fields, m.data)))), EMV_QOS)
@@ -112,7 +115,8 @@ class Graph:
             'plant': node_command('emv_plant', 'plant_node') + common + list(plant_args),
             'controller': node_command('emv_controller', 'controller_node') + common,
             'supervisor': node_command('emv_ilc', 'ilc_supervisor') + common + [
-                '-p', f'cycles:={cycles}', '-p', f'state_file:={self.state_file}'] + (
+                '-p', f'cycles:={cycles}', '-p', f'state_file:={self.state_file}',
+                '-p', f'wait_for_subscribers:={Monitor.NAME}'] + (
                 ['-p', 'wait_for_recorder:=recorder'] if recorder else []),
         }
         if recorder:

@@ -66,6 +66,11 @@ PARAMETERS = (
          'node whose gas_force_peak parameter the scenario sets (simulator only)'),
     Spec('wait_for_recorder', '', 'node name, or empty', lambda x: isinstance(x, str),
          'before the first event, wait until this node subscribes to every topic of the graph'),
+    Spec('wait_for_subscribers', '', 'comma-separated node names, or empty',
+         lambda x: isinstance(x, str),
+         'before the first event, wait until these nodes subscribe to /emv/cycle_metrics and '
+         '/emv/feedforward (a monitor that must see every cycle; a new publisher is discovered '
+         'up to a few seconds late, a short run is over by then)'),
     Spec('plant_truth', True, 'true | false', one_of(True, False),
          'true: a simulator (figures from /emv/plant_truth and /emv/plant_contact); false: '
          'real hardware (from /emv/measurement and the event records; no impact velocity)'),
@@ -275,7 +280,8 @@ class SupervisorNode(Node):
 
     def _ready(self):
         """Discovery gate before the first event: controller and plant matched,
-        and (if named) the recorder subscribed to every topic, so nothing of
+        and (if named) the recorder subscribed to every topic and the
+        ``wait_for_subscribers`` to the supervisor's results, so nothing of
         the run is missed."""
         if self._valve.get_subscription_count() == 0 or self._ff.get_subscription_count() == 0:
             return False
@@ -287,15 +293,20 @@ class SupervisorNode(Node):
         if not self.truth:
             return False     # matched, but the data path is up only once sample 0 arrived
         recorder = self.params['wait_for_recorder']
-        if recorder:
-            for topic in _GRAPH_TOPICS:
-                if self.count_publishers(topic) == 0:
-                    continue    # not in this graph (a driver has no /clock, no truth)
-                subs = self.get_subscriptions_info_by_topic(topic)
-                if not any(info.node_name == recorder for info in subs):
-                    return False
+        if recorder and not all(self._subscribed(recorder, topic) for topic in _GRAPH_TOPICS
+                                # not in this graph: a driver has no /clock, no truth
+                                if self.count_publishers(topic)):
+            return False
+        names = [n.strip() for n in self.params['wait_for_subscribers'].split(',') if n.strip()]
+        if not all(self._subscribed(name, topic) for name in names
+                   for topic in (CYCLE_METRICS.topic, FEEDFORWARD.topic)):
+            return False
         self.get_logger().info('graph discovered: starting')
         return True
+
+    def _subscribed(self, node_name, topic):
+        return any(info.node_name == node_name
+                   for info in self.get_subscriptions_info_by_topic(topic))
 
     def _gas_done(self, future, gas):
         self._gas_future = None
