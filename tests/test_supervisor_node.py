@@ -143,3 +143,18 @@ def test_without_truth_topics_figures_come_from_the_sensors(ros_context):
         # shorter than the 3.5-4 ms of the papers
         assert r['contact_velocity'] * seat > 0.0 and abs(r['contact_velocity']) < 5.0
         assert 2.5e-3 < r['travel_time'] < 4.5e-3
+
+
+def test_waits_for_the_named_subscribers_before_the_first_event(ros_context):
+    """``wait_for_subscribers``: no valve command until every named node
+    subscribes to /emv/cycle_metrics and /emv/feedforward."""
+    sup, stub, ex = run(ros_context, cycles=2, dwell=0.002, wait_for_subscribers='watcher, ')
+    for _ in range(40):                     # 2 s: everything else is ready long before
+        ex.spin_once(timeout_sec=0.05)
+    assert not stub.commands
+    watcher = Node('watcher', context=ros_context)
+    for layout in (CYCLE_METRICS, FEEDFORWARD):
+        watcher.create_subscription(Float64MultiArray, layout.topic, lambda m: None, EMV_QOS)
+    ex.add_node(watcher)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [c[1] for c in stub.commands] == [-1.0, 1.0]
