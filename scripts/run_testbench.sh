@@ -158,7 +158,7 @@ while :; do
   if ! kill -0 "${pids[supervisor]}" 2>/dev/null; then
     wait "${pids[supervisor]}" || status=$?
     unset 'pids[supervisor]'
-    [ $status -eq 0 ] || echo "run_testbench: the supervisor failed (exit $status), see $out/logs/supervisor.log" >&2
+    [ $status -eq 0 ] || echo "run_testbench: the supervisor failed (exit $status): $(tail -n 1 "$out/logs/supervisor.log"); see $out/logs/supervisor.log" >&2
     break
   fi
   for name in "${watched[@]}" ${pids[fake]:+fake}; do

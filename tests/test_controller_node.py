@@ -132,18 +132,9 @@ def test_bad_measurements_are_rejected_per_cause_and_not_answered(ros_context):
     assert ctrl.status()['rejected'] == dict(ctrl.rejected)
 
 
-_HELD = pytest.mark.xfail(strict=True, reason='the second event starts from a held seat '
-                          '(the bench\'s normal start): pi with the paper\'s gains (2.5 A per '
-                          'mm of lag) arrives slower than planned, lags its reference and stalls '
-                          '0.3 mm short of the seat; with the preset timed from the release '
-                          'instead of placed by position it arrived at 1.2 m/s and bounced off. '
-                          'Flatness, on the same preset, lands at 0.08 m/s')
-
-
 @pytest.mark.parametrize('controller, model', [
     ('lqr', 'hoffmann2003'), ('posflux', 'peterson2006'),
-    ('clf', 'peterson2006'), ('flatness', 'chung2007'),
-    pytest.param('pi', 'chung2007', marks=_HELD)])
+    ('clf', 'peterson2006'), ('flatness', 'chung2007'), ('pi', 'chung2007')])
 def test_every_controller_lands_through_the_nodes(ros_context, controller, model):
     """Each controller on its paper's model: an opening released at t = 0 and a
     closing from the held open seat, both landed."""

@@ -155,12 +155,13 @@ def test_a_landed_armature_stays_on_the_seat():
 @pytest.mark.parametrize('controller', ['flatness', 'pi'])
 def test_preset_placed_by_position_from_a_held_seat(controller):
     """From a held seat the armature leaves later and slower than from zero flux
-    (the release at -42 V takes about 1.8 ms); the preset starts where the plan
-    finds the armature at ``t_on``, not at ``t_on``.  Flatness then lands
-    softly; the PI, with the paper's weak gains, lags its reference and stalls
-    short of the seat (a known limitation of the baseline, README)."""
+    (the release at -42 V takes about 1.8 ms); with the paper's plan the
+    preset starts where the plan finds the armature at ``t_on``, not at
+    ``t_on``.  Flatness then lands softly; the PI, with the paper's weak
+    gains, lags its reference and stalls short of the seat (hence its held
+    plan, next test)."""
     from emv_controller.registry import make_controller
-    c = make_controller(controller, M, 1.0e-4, SUPPLY)
+    c = make_controller(controller, M, 1.0e-4, SUPPLY, held_plan=False)
     res = simulate_event(c, M, sample_time=1.0e-4, samples=150, settle=5, held=True)
     onset = next(r for r in res.trace if r['u_l'] > 0.0)
     assert -onset['y'] == pytest.approx(c.x_on, abs=0.1e-3 + abs(onset['v']) * 1.0e-4)
@@ -169,3 +170,36 @@ def test_preset_placed_by_position_from_a_held_seat(controller):
         assert res.contact is not None and abs(res.contact.v) < 0.1
     else:
         assert res.contact is None
+
+
+def test_held_plan_lands_the_pi_from_a_held_seat():
+    """Demagnetising the holding coil costs the armature energy, so the held
+    plan sees it slower at mid-stroke and pulls earlier; from a held seat the
+    core picks that plan and lands (and stays), from zero flux it picks the
+    paper's and runs exactly as without a held plan."""
+    c = PICurrentController(M, 1.0e-4, SUPPLY)
+    paper, held = c.plans
+    assert held.v_sel < paper.v_sel and held.x_on < paper.x_on
+    assert held.trajectory.result.x[-1] <= SUPPLY                 # Eq. (24) at the design
+    res = simulate_event(c, M, sample_time=1.0e-4, samples=250, held=True)
+    assert c.plan is held
+    onset = next(r for r in res.trace if r['u_l'] > 0.0)
+    assert -onset['y'] == pytest.approx(held.x_on, abs=0.1e-3 + abs(onset['v']) * 1.0e-4)
+    assert res.contact is not None and res.contact.seat == -1
+    assert res.simulator.seat == -1                               # still seated at the end
+    print(f'pi from a held seat: {res.contact.v:+.3f} m/s, {res.travel_time * 1e3:.2f} ms')
+    zero = simulate_event(c, M, sample_time=1.0e-4, samples=100)
+    assert c.plan is paper
+    alone = simulate_event(PICurrentController(M, 1.0e-4, SUPPLY, held_plan=False), M,
+                           sample_time=1.0e-4, samples=100)
+    assert zero.contact == alone.contact
+
+
+@pytest.mark.xfail(strict=True, reason='from a held seat the PI on its held plan lands at about '
+                   '0.27 m/s: the open-loop current of the trajectory carries the armature and '
+                   'the printed gains correct little (README)')
+def test_pi_from_a_held_seat_lands_within_eq_18():
+    """Eq. (18)'s landing bound, 0.1 m/s, from the bench's normal start."""
+    c = PICurrentController(M, 1.0e-4, SUPPLY)
+    res = simulate_event(c, M, sample_time=1.0e-4, samples=250, held=True)
+    assert res.contact is not None and abs(res.contact.v) <= 0.1

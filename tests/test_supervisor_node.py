@@ -158,3 +158,18 @@ def test_waits_for_the_named_subscribers_before_the_first_event(ros_context):
     ex.add_node(watcher)
     spin_until(ex, lambda: sup.sup.done)
     assert [c[1] for c in stub.commands] == [-1.0, 1.0]
+
+
+@pytest.mark.parametrize('controller', ['clf', 'flatness', 'pi'])
+def test_ilc_for_a_controller_without_an_ilc_design_exits_2_saying_so(ros_domain, controller):
+    """Seed 000's learning needs a linear closed loop and an equilibrium preset
+    voltage: the supervisor refuses the others at start-up, in one line."""
+    import os
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, '-m', 'emv_ilc.ilc_supervisor_node', '--ros-args',
+                        '-p', f'controller:={controller}', '-p', 'model:=chung2007'],
+                       env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and 'Traceback' not in r.stderr
+    assert f"'{controller}' has no ILC design" in r.stderr and 'ilc:=false' in r.stderr

@@ -22,14 +22,15 @@ EventResult = namedtuple('EventResult', 'contact travel_time trace simulator')
 
 def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, direction='open',
                    samples=100, gas_force_peak=0.0, noise=False, seed=0, flux='measured',
-                   supply_voltage=None, settle=0, held=False):
+                   supply_voltage=None, settle=0, held=False, stop=None):
     """Run ``core`` for one event from rest on the releasing seat.
 
     The plant starts released at t = 0 (no holding flux), as in the seed
     papers, or with ``held`` as on the bench: the releasing coil carries the
     steady flux of :func:`~emv_controller.base.hold_voltage`.  Runs
     ``samples`` samples, or until ``settle`` samples after the first impact
-    on the catching seat when ``settle`` > 0.
+    on the catching seat when ``settle`` > 0, or until ``stop(core)`` is
+    true after a sample.
 
     Returns an :class:`EventResult`; ``trace`` holds, per sample, the true
     ``y``, ``v``, the applied ``u_l``, ``u_u`` and the core's ``phase`` and
@@ -66,5 +67,7 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
             after += 1
             if settle and after >= settle:
                 break
+        if stop is not None and stop(core):
+            break
     travel = None if contact is None or t_leave is None else contact.t - t_leave
     return EventResult(contact, travel, trace, sim)

@@ -26,6 +26,7 @@ laws, for which Eqs. (8c) and (11) do not hold (ValueError).
 """
 
 import math
+from collections import namedtuple
 
 import control
 import numpy as np
@@ -35,8 +36,9 @@ from scipy.optimize import brentq, minimize
 from scipy.special import lambertw
 
 from emv_controller.base import EventController, float_rows, hold_voltage, landed
+from emv_controller.closed_loop import simulate_event
 
-__all__ = ['EndControl', 'FlatMap', 'FlatTrajectory', 'FlatnessController', 'PAPER_GAINS',
+__all__ = ['EndControl', 'FlatMap', 'FlatTrajectory', 'FlatnessController', 'PAPER_GAINS', 'Plan',
            'VelocityFilter', 'design_trajectory', 'preset_onset']
 
 #: Sec. V error-dynamics gains (k0 1/s^3, k1 1/s^2, k2 1/s)
@@ -48,6 +50,14 @@ _LANDED_SAMPLES = 3
 _SEATED_SPEED = 5.0e-3
 # Sec. VI: the paper's rig samples at 50 kHz
 _PAPER_SAMPLE_TIME = 2.0e-5
+# held-seat plan: onsets tried before the paper's, as fractions of the stroke
+_HELD_ONSETS = (0.04, 0.08, 0.12, 0.16)
+# an event simulated for a plan reaches the end-control start within this (s)
+_PLAN_HORIZON = 0.02
+
+#: a preset onset ``x_on`` (catch frame, m) and the trajectory it leads to;
+#: ``v_sel``: the speed (m/s) the armature passes ``x_sel`` with on the way
+Plan = namedtuple('Plan', 'v_sel x_on trajectory')
 
 
 class FlatMap:
@@ -382,10 +392,10 @@ class EndControl(EventController):
     Release (``release_voltage``: minus the supply on the upper coil while it
     carries current, then 0; the paper simply switches it off), open-loop
     preset on the catching coil (``Feedforward.u_pre``, else ``u_on`` once the
-    position estimate passes ``x_on``, where the planned onset ``t_on`` finds
-    an armature released at zero flux; phase 'release' while it is off), switch to
-    :meth:`feedback` when the position estimate reaches the planned start
-    ``x0`` (the trajectory clock starts at the interpolated crossing), landed
+    position estimate passes the plan's ``x_on``; phase 'release' while it
+    is off), switch to :meth:`feedback` when the position estimate reaches
+    the planned start ``x0`` (the trajectory clock starts at the
+    interpolated crossing) and follow the plan's trajectory, landed
     when the estimate rests within 10 um of the seat for 3 samples; then the
     coil current is steered to that of ``hold_voltage(model)`` (which it then
     applies), so a coil below the holding current does not release the
@@ -396,13 +406,30 @@ class EndControl(EventController):
     of the feedback only (the derivatives stay the spline's); that offset is
     the input of ``closed_loop()``.  Subclasses call :meth:`_design` and
     implement :meth:`feedback`.
+
+    Plans (:class:`Plan`, designed at start-up): the paper's, for an armature
+    released at zero flux (onset ``t_on`` from :func:`preset_onset`, at the
+    position ``x_on`` it finds the armature then, trajectory from ``v0`` and
+    Eq. (23)'s ``i0``), and, with ``held_plan``, one for a release from the
+    seat held at ``hold_voltage(model)`` (the bench's normal start, which the
+    paper does not treat).  Demagnetising the holding coil costs the armature
+    energy (about 10 % at mid-stroke on chung2007): with the paper's onset it
+    reaches ``x0`` too slow for any trajectory within the supply, and the
+    PI stalled short of the seat.  The held plan's onset is the one, of the
+    paper's and a few earlier ones, whose trajectory, designed from the
+    arrival simulated on the model
+    (:func:`emv_controller.closed_loop.simulate_event`), needs the least peak
+    voltage (the design's own criterion, Sec. IV).  The plan is
+    chosen each event just before the position estimate passes ``x_sel``
+    (mid-stroke, or the earliest onset if that is before it): the one whose
+    simulated speed there is nearest the estimate.
     """
 
     #: 'model' (Eq. (4) with the filter's disturbance) or 'ewma' (Sec. V)
     acceleration = 'model'
 
     def _design(self, start_gap, v0, i0, duration, v_land_max, u_pre, position_noise,
-                force_noise, alpha):
+                force_noise, alpha, held_plan=True):
         self.flat = FlatMap(self.model)
         self.x0 = self.model.y_seat - float(start_gap)
         self.u_on = self.supply if u_pre is None else float(u_pre)
@@ -415,6 +442,64 @@ class EndControl(EventController):
                                      alpha, x_stop=self.model.y_seat)
         self.u_hold = hold_voltage(self.model)
         self.i_hold = self.u_hold / self.model.coil_resistance()
+        self.duration, self.v_land_max = float(duration), float(v_land_max)
+        self._held = bool(held_plan) and u_pre is None   # a constant preset has no onset
+
+    def _make_plans(self):
+        """The event plans; subclasses call it once their design is complete."""
+        onsets = [self.x_on]
+        if self._held:
+            span = self.x_on + self.model.y_seat
+            onsets += [self.x_on - f * span for f in _HELD_ONSETS]
+        self.x_sel = min(0.0, min(onsets))
+        self.plans = (Plan(self._arrival(False, self.x_on)[0], self.x_on, self.trajectory),)
+        if self._held:
+            held = self._held_plan(onsets)
+            if held is None:
+                raise ValueError(f'{self.model.name}: no preset onset from a held seat gives a '
+                                 f'trajectory within {self.supply} V (held_plan=False to go '
+                                 f'without)')
+            self.plans += (held,)
+
+    def _arrival(self, held, x_on):
+        """``(v_sel, v, i_c)``: speed at ``x_sel`` and the state at ``x0`` (catch
+        frame) of an event from zero flux or a held seat with the onset at
+        ``x_on``, sampled as the node runs it, on the design model."""
+        plans = getattr(self, 'plans', ())
+        self.plans = (Plan(math.nan, x_on, self.trajectory),)
+        try:
+            run = simulate_event(self, self.model, sample_time=self.sample_time,
+                                 supply_voltage=self.supply, held=held,
+                                 samples=math.ceil(_PLAN_HORIZON / self.sample_time),
+                                 stop=lambda core: core.phase not in ('release', 'preset'))
+        finally:
+            self.plans = plans
+        rows = run.trace
+
+        def crossing(x, key):
+            for a, b in zip(rows, rows[1:]):
+                if -b['y'] >= x > -a['y']:
+                    f = (x + a['y']) / (a['y'] - b['y'])
+                    return (1.0 - f) * a[key] + f * b[key]
+            raise ValueError(f'{self.model.name}: an event from '
+                             f'{"a held seat" if held else "zero flux"} with the preset at '
+                             f'{x_on * 1e3:.2f} mm never reaches the end-control start')
+        return -crossing(self.x_sel, 'v'), -crossing(self.x0, 'v'), crossing(self.x0, 'i_l')
+
+    def _held_plan(self, onsets):
+        """The :class:`Plan` for a held seat: least peak voltage over ``onsets``."""
+        best = None
+        for x_on in onsets:
+            v_sel, v0, i0 = self._arrival(True, x_on)
+            try:
+                trajectory = design_trajectory(self.flat, self.x0, v0, i0, self.duration,
+                                               self.v_land_max, self.supply)
+            except ValueError:
+                continue
+            peak = trajectory.result.x[-1]      # the SLSQP's last variable: the peak |v|
+            if best is None or peak < best[0]:
+                best = (peak, Plan(v_sel, x_on, trajectory))
+        return best and best[1]
 
     def start(self, feedforward=None):
         """Reset for an event released at k = 0."""
@@ -425,21 +510,23 @@ class EndControl(EventController):
         self.filter.reset(-self.model.y_seat)
         self._tau0 = 0.0
         self._near = 0
+        self.plan, self._chosen = self.plans[0], False
         self.signals = {}
 
     def _preset(self, k, x, v):
         ff = self.feedforward
         if ff is not None and len(ff.u_pre):
             return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
+        x_on = self.plan.x_on
         # the planned onset as a position, not a time: from a held seat the
         # armature leaves later and slower than from zero flux (a time onset
         # then pulls in early: the PI hit at 1.2 m/s); the crossing falls
         # inside a sample, which gets the duty cycle
-        if x >= self.x_on:
+        if x >= x_on:
             return self.u_on
         if v <= 0.0:
             return 0.0
-        return self.u_on * min(max(1.0 - (self.x_on - x) / (v * self.sample_time), 0.0), 1.0)
+        return self.u_on * min(max(1.0 - (x_on - x) / (v * self.sample_time), 0.0), 1.0)
 
     def _offset(self, j, y_d):
         """Catch-frame offset ``x_r - x_d`` of ``Feedforward.y_r[j]`` (wire frame)."""
@@ -469,6 +556,10 @@ class EndControl(EventController):
     def update(self, s):
         """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
         x, v, acc, i_c = self._estimate(s)
+        # chosen at the sample before the armature passes x_sel, as an onset
+        # there starts inside the sample (the duty of _preset)
+        if not self._chosen and x + v * self.sample_time >= self.x_sel:
+            self.plan, self._chosen = min(self.plans, key=lambda p: abs(p.v_sel - v)), True
         if self.phase in ('release', 'preset'):
             u_pre = self._preset(s.k, x, v)
             self.phase = 'preset' if u_pre else 'release'
@@ -482,11 +573,11 @@ class EndControl(EventController):
         if self.phase == 'feedback':
             j = s.k - self.switch_index
             tau = self._tau0 + j * self.sample_time
-            ref = self.trajectory.at(tau)
+            ref = self.plan.trajectory.at(tau)
             y_d = -ref[0]
             off = self._offset(j, y_d)
             y_r = -(ref[0] + off)
-            i_d = self.trajectory.current(tau)
+            i_d = self.plan.trajectory.current(tau)
             u_l = self.clip(self.feedback(tau, x, v, acc, i_c, ref, off))
             seated = landed(-x, self.model.y_seat) and abs(v) < _SEATED_SPEED
             self._near = self._near + 1 if seated else 0
@@ -555,6 +646,11 @@ class FlatnessController(EndControl):
         which (15)-(24) are infeasible (ValueError).
     i_min : float
         Floor (A) on the current in Eq. (14)'s ``1 / i_c`` (Sec. III's singularity).
+    held_plan : bool
+        Also plan an event from a held seat (see :class:`EndControl`).  Off
+        by default: Eq. (14)'s feedback absorbs the slower arrival of a held
+        start with the paper's plan (landing 0.08 m/s, 0.12 m/s with the
+        held plan: README), where the PI baseline needs the held plan.
 
     ``signals``: ``y_hat``, ``v_hat``, ``a_hat`` (estimates, wire frame),
     ``y_d``, ``y_r`` (reference, offset reference, wire frame), ``i_d``
@@ -567,7 +663,7 @@ class FlatnessController(EndControl):
     def __init__(self, model, sample_time, supply_voltage, start_gap=1.45e-3, v0=None, i0=8.9,
                  duration=_DURATION, v_land_max=0.1, gains=PAPER_GAINS, pole_scale=None,
                  sampled='matched', acceleration='model', position_noise=3.0e-5,
-                 force_noise=20.0, alpha=0.8, u_pre=None, i_min=0.5):
+                 force_noise=20.0, alpha=0.8, u_pre=None, i_min=0.5, held_plan=False):
         super().__init__(model, sample_time, supply_voltage)
         if sampled not in ('matched', 'direct') or acceleration not in ('model', 'ewma'):
             raise ValueError(f'sampled must be matched/direct, acceleration model/ewma; '
@@ -575,7 +671,7 @@ class FlatnessController(EndControl):
         self.acceleration = acceleration
         self.i_min = float(i_min)
         self._design(start_gap, v0, i0, duration, v_land_max, u_pre, position_noise,
-                     force_noise, alpha)
+                     force_noise, alpha, held_plan)
         scale = min(1.0, _PAPER_SAMPLE_TIME / self.sample_time) if pole_scale is None \
             else float(pole_scale)
         k0, k1, k2 = (float(k) for k in gains)
@@ -591,6 +687,7 @@ class FlatnessController(EndControl):
         if max(abs(np.linalg.eigvals(self.closed_loop().A))) >= 1.0:
             raise ValueError(f'gains {self.gains} give an unstable sampled loop at '
                              f'T = {self.sample_time} s; use sampled="matched" or a shorter T')
+        self._make_plans()
         self.start()
 
     def closed_loop(self):

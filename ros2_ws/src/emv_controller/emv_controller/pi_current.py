@@ -62,6 +62,10 @@ class PICurrentController(EndControl):
     start_gap, v0, i0, duration, v_land_max, u_pre, position_noise, force_noise
         Reference trajectory, preset and filter, as for
         :class:`emv_controller.flatness.FlatnessController`.
+    held_plan : bool
+        Also plan an event from a held seat (:class:`~emv_controller.flatness.EndControl`).
+        On by default: with the paper's plan the PI arrives there too slowly,
+        lags its reference and stalls 0.3 mm short of the seat.
 
     ``signals``: those of :class:`~emv_controller.flatness.EndControl` plus
     ``i_cmd`` (current command, A).
@@ -73,7 +77,7 @@ class PICurrentController(EndControl):
     def __init__(self, model, sample_time, supply_voltage, kp=2500.0, ki=350.0,
                  current_feedforward=True, current_bandwidth=0.5, start_gap=1.45e-3, v0=None,
                  i0=8.9, duration=_DURATION, v_land_max=0.1, u_pre=None,
-                 position_noise=3.0e-5, force_noise=20.0, catch_gap=0.3e-3):
+                 position_noise=3.0e-5, force_noise=20.0, catch_gap=0.3e-3, held_plan=True):
         super().__init__(model, sample_time, supply_voltage)
         if not 0.0 < current_bandwidth <= 1.0:
             raise ValueError(f'current_bandwidth must be in (0, 1] per sample, '
@@ -85,7 +89,8 @@ class PICurrentController(EndControl):
             raise ValueError(f'catch_gap must be >= 0 m, got {catch_gap}')
         self.catch_gap = float(catch_gap)
         self._design(start_gap, v0, i0, duration, v_land_max, u_pre, position_noise,
-                     force_noise, 1.0)
+                     force_noise, 1.0, held_plan)
+        self._make_plans()
         self.start()
 
     def start(self, feedforward=None):
@@ -96,14 +101,14 @@ class PICurrentController(EndControl):
 
     def feedback(self, tau, x, v, acc, i_c, ref, off):
         """Outer PI -> current command -> inner PI -> voltage."""
-        fl, ts = self.flat, self.sample_time
+        fl, ts, trajectory = self.flat, self.sample_time, self.plan.trajectory
         e = ref[0] + off - x                       # lag behind the reference (m)
         self._int_e += e * ts
-        i_ff = self.trajectory.current(tau) if self.current_feedforward else 0.0
+        i_ff = trajectory.current(tau) if self.current_feedforward else 0.0
         i_pi = self.kp * e + self.ki * self._int_e
         i_cmd = max(i_ff + i_pi, 0.0)
         # current at the next sample: the error shrinks by the factor 1 - w_c T
-        i_next = (self.trajectory.current(tau + ts) if self.current_feedforward else 0.0) + i_pi
+        i_next = (trajectory.current(tau + ts) if self.current_feedforward else 0.0) + i_pi
         if fl.y_seat - x < self.catch_gap:          # near the seat: at least the holding current
             i_cmd, i_next = max(i_cmd, self.i_hold), max(i_next, self.i_hold)
         self.i_cmd = i_cmd

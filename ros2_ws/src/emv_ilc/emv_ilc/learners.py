@@ -71,13 +71,16 @@ class DirectionLearner:
 
 
 def _learner(core, model, sample_time, supply, settings):
+    # seed 000's law learns a preset voltage sequence around the inner loop's
+    # equilibrium voltage and the reference of its linear closed loop
+    if not (hasattr(core, 'u_eq') and hasattr(core, 'closed_loop')):
+        raise ValueError(f"controller '{core.name}' has no ILC design: seed 000's learning "
+                         "needs an inner loop with a linear closed loop and an equilibrium "
+                         "preset voltage (lqr, posflux); run it with ilc:=false "
+                         "(run_testbench.sh --no-ilc)")
     # learning starts from the inner loop's own preset (seed 000: U^0)
     u_pre = float(getattr(core, 'preset_voltage', core.u_eq))
-    try:
-        closed = core.closed_loop()
-    except AttributeError:
-        raise ValueError(f"controller '{core.name}' has no linear closed loop for the ILC; "
-                         'run it with ilc:=false') from None
+    closed = core.closed_loop()
     # seed 000's printed T_r where it applies, the averaged reluctance elsewhere
     if model.name.startswith('hoffmann'):
         tau, gain = paper_time_constant(model), 1.0
