@@ -452,7 +452,9 @@ class EndControl(EventController):
             span = self.x_on + self.model.y_seat
             onsets += [self.x_on - f * span for f in _HELD_ONSETS]
         self.x_sel = min(0.0, min(onsets))
-        self.plans = (Plan(self._arrival(False, self.x_on)[0], self.x_on, self.trajectory),)
+        # v_sel matters only where there is a choice
+        v_sel = self._arrival(False, self.x_on)[0] if self._held else math.nan
+        self.plans = (Plan(v_sel, self.x_on, self.trajectory),)
         if self._held:
             held = self._held_plan(onsets)
             if held is None:
