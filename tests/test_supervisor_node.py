@@ -1,6 +1,9 @@
 """ilc_supervisor with a stub controller in one process: schedule, bad records, gas force."""
 
 import math
+import os
+import subprocess
+import sys
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -164,9 +167,6 @@ def test_waits_for_the_named_subscribers_before_the_first_event(ros_context):
 def test_ilc_for_a_controller_without_an_ilc_design_exits_2_saying_so(ros_domain, controller):
     """Seed 000's learning needs a linear closed loop and an equilibrium preset
     voltage: the supervisor refuses the others at start-up, in one line."""
-    import os
-    import subprocess
-    import sys
     r = subprocess.run([sys.executable, '-m', 'emv_ilc.ilc_supervisor_node', '--ros-args',
                         '-p', f'controller:={controller}', '-p', 'model:=chung2007'],
                        env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),

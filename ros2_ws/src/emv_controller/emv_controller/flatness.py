@@ -429,7 +429,7 @@ class EndControl(EventController):
     acceleration = 'model'
 
     def _design(self, start_gap, v0, i0, duration, v_land_max, u_pre, position_noise,
-                force_noise, alpha, held_plan=True):
+                force_noise, alpha, held_plan):
         self.flat = FlatMap(self.model)
         self.x0 = self.model.y_seat - float(start_gap)
         self.u_on = self.supply if u_pre is None else float(u_pre)
