@@ -651,7 +651,7 @@ class FlatnessController(EndControl):
     held_plan : bool
         Also plan an event from a held seat (see :class:`EndControl`).  Off
         by default: Eq. (14)'s feedback absorbs the slower arrival of a held
-        start with the paper's plan (landing 0.08 m/s, 0.12 m/s with the
+        start with the paper's plan (landing 0.078 m/s, 0.087 m/s with the
         held plan: README), where the PI baseline needs the held plan.
 
     ``signals``: ``y_hat``, ``v_hat``, ``a_hat`` (estimates, wire frame),
