@@ -250,9 +250,9 @@ def learning_run(kind, domain, cycles, timeout=240.0):
     finally:
         texts = _stop_all(procs, logs)
     stamps = [float(_LOG_TIME.search(line).group(1)) for line in texts[last].splitlines()
-              if _LOG_TIME.search(line) and ('graph discovered' in line or
-                                             f'cycle {cycles}/{cycles}' in line)]
-    done = f'cycle {cycles}/{cycles}' in texts[last]
+              if _LOG_TIME.search(line) and ('ready: starting' in line or
+                                             f'({cycles} of {cycles})' in line)]
+    done = f'({cycles} of {cycles})' in texts[last]
     return {'kind': kind, 'cycles': cycles, 'wall_s': wall, 'done': done,
             'cycles_wall_s': stamps[-1] - stamps[0] if len(stamps) == 2 else math.nan,
             'peak_kb': peak, 'rc': procs[last].returncode}

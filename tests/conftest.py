@@ -1,29 +1,44 @@
-"""Shared fixtures: a private rclpy Context on its own ROS_DOMAIN_ID per test."""
+"""Shared fixtures: a private rclpy Context on its own ROS_DOMAIN_ID per test.
+
+Isolation of test runs.  No test may see another run's DDS participants, nor
+a participant an earlier test of this run left behind.  Two things give that:
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set here for this process and
+  every child it starts): discovery never leaves the host, so a run on
+  another machine of the network is invisible.
+* Domain ids from :mod:`emv_plant.domains`: each test claims an id that no
+  concurrent run on this host holds and that nobody gave back in the last
+  30 s.  A random id, as before, was reused by a run started shortly after
+  another one, whose SIGKILLed nodes stay in discovery until their lease
+  ends (FastDDS: 20 s): a supervisor test then counted a stale controller
+  and resynchronised (the known flake of test_supervisor_node).  The
+  claim is given back when the test ends and rests 30 s before reuse.
+"""
 
 import os
-import random
 
 import pytest
 
-# a run-specific range, so parallel runs on one machine do not cross-talk
-_rng = random.Random(os.getpid())
-_BASE = 1 + _rng.randrange(0, 100)
-_next = iter(range(_BASE, 230))
+from emv_plant import domains
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 @pytest.fixture
 def ros_domain():
-    """A ROS_DOMAIN_ID no other test of this run uses (for child processes)."""
-    return next(_next)
+    """A ROS_DOMAIN_ID no concurrent or recent run uses (for child processes)."""
+    domain = domains.claim()
+    yield domain
+    domains.release(domain)
 
 
 @pytest.fixture
-def ros_context():
-    """An initialised rclpy Context with a domain id no other test uses."""
+def ros_context(ros_domain):
+    """An initialised rclpy Context on the test's own domain id."""
     import rclpy
     from rclpy.context import Context
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=next(_next))
+    rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
     rclpy.try_shutdown(context=ctx)
 

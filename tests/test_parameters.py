@@ -37,8 +37,8 @@ def test_unknown_parameter():
         check({'modle': 'x'})
 
 
-def test_installed_node_exits_nonzero_with_the_message(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID='231')
+def test_installed_node_exits_nonzero_with_the_message(tmp_path, ros_domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain))
     r = subprocess.run([str(PLANT), '--ros-args', '-p', 'model:=bogus'], env=env,
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2

@@ -113,9 +113,11 @@ def test_bad_commands_are_rejected_counted_and_never_integrated(ros_context):
                                           'bad_index': 1, 'label': 1}
     client.send([0.0, 10.0, 0.0])
     spin_until(ex, lambda: plant.plant.sim.n == 1)
-    client.send([0.0, 10.0, 0.0])                          # stale now
+    client.send([0.0, 10.0, 0.0])         # delivered twice: a duplicate, not a fault
+    client.send([0.0, 5.0, 0.0])          # another command for that sample: stale
     spin_until(ex, lambda: plant.plant.rejected['stale'] == 1)
-    assert plant.plant.sim.n == 1
+    assert plant.plant.sim.n == 1 and plant.plant.duplicates == 1
+    assert sum(plant.plant.rejected.values()) == len(bad) + 1
 
 
 def test_discovery_republishes_sample_zero_until_a_command(ros_context):

@@ -424,8 +424,8 @@ def test_sigkill_loses_only_the_open_chunk_and_recovers(ros_context, tmp_path):
     assert all(q[0]['reliability'] == 'reliable' for q in offered.values())
 
 
-def test_bad_output_exits_with_code_2(tmp_path):
-    env = dict(os.environ, ROS_DOMAIN_ID='0',
+def test_bad_output_exits_with_code_2(tmp_path, ros_domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain),
                PYTHONPATH=os.pathsep.join([str(_SRC / 'emv_bringup'), str(_SRC / 'emv_plant'),
                                            os.environ.get('PYTHONPATH', '')]))
     res = subprocess.run([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',

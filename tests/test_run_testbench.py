@@ -25,12 +25,12 @@ def env(domain):
     return dict(os.environ, ROS_DOMAIN_ID=str(domain))
 
 
-def test_short_run_writes_bag_summary_and_plots(tmp_path):
+def test_short_run_writes_bag_summary_and_plots(tmp_path, ros_domain):
     out = tmp_path / 'run'
     r = subprocess.run(['bash', str(SCRIPT), '--cycles', '4', '--out', str(out)],
-                       env=env(221), capture_output=True, text=True, timeout=300)
+                       env=env(ros_domain), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert 'cycle 4/4' in r.stdout                              # progress shown live
+    assert '(4 of 4)' in r.stdout                               # progress shown live
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['model'] == 'hoffmann2003' and summary['controller'] == 'lqr'
     assert [c['cycle'] for c in summary['cycles']] == [0, 1, 2, 3]
@@ -61,7 +61,7 @@ def test_short_run_writes_bag_summary_and_plots(tmp_path):
     assert compare_main([str(out), str(out), '--out', str(tmp_path / 'c.png')]) == 0
     assert (tmp_path / 'c.png').stat().st_size > 1000
     # online replay: every recorded truth sample reaches a subscriber again
-    assert replayed_count(out / 'bag', PLANT_TRUTH.topic, 223) == run.counts[PLANT_TRUTH.topic]
+    assert replayed_count(out / 'bag', PLANT_TRUTH.topic, ros_domain) == run.counts[PLANT_TRUTH.topic]
 
 
 def replayed_count(bag, topic, domain):
@@ -91,15 +91,15 @@ def replayed_count(bag, topic, domain):
     return len(got)
 
 
-def test_sigint_midway_leaves_a_readable_bag(tmp_path):
+def test_sigint_midway_leaves_a_readable_bag(tmp_path, ros_domain):
     out = tmp_path / 'run'
     p = subprocess.Popen(['bash', str(SCRIPT), '--cycles', '400', '--out', str(out)],
-                         env=env(222), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                         env=env(ros_domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                          text=True, start_new_session=True)
     deadline = time.monotonic() + 240
     log = out / 'logs' / 'supervisor.log'
     while time.monotonic() < deadline:
-        if log.exists() and 'cycle 3/400' in log.read_text():
+        if log.exists() and '(3 of 400)' in log.read_text():
             break
         time.sleep(0.2)
     os.killpg(p.pid, signal.SIGINT)

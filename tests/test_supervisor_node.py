@@ -15,31 +15,45 @@ from emv_ilc.ilc_supervisor_node import SupervisorNode
 from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
 from emv_plant.plant_node import PlantNode
+from emv_plant.readiness import announce_ready
 from test_plant_node import spin_until
 
 T = 1e-4
 
 
 class StubController(Node):
-    """Answers each valve command with a 40-sample event (truth, contact, record)."""
+    """Answers each valve command with a 40-sample event (truth, contact, record).
 
-    def __init__(self, context, misbehave=None):
+    With ``late`` > 0 it subscribes and says it is ready only that many seconds
+    after it started publishing (a controller still designing)."""
+
+    def __init__(self, context, misbehave=None, late=0.0):
         super().__init__('stub_controller', context=context)
         self.commands, self.feedforwards, self.metrics = [], [], []
         self.misbehave = misbehave or {}
         self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
         self.contact = self.create_publisher(Float64MultiArray, PLANT_CONTACT.topic, EMV_QOS)
         self.truth = self.create_publisher(Float64MultiArray, PLANT_TRUTH.topic, EMV_QOS)
-        self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self.on_cmd, EMV_QOS)
         # like a lock-step plant waiting for its first command: sample 0 again and again
         self.create_timer(0.05, lambda: self.commands or self.truth.publish(
             PLANT_TRUTH.pack((0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0))))
+        if late:
+            self._later = self.create_timer(late, self._subscribe)
+        else:
+            self._subscribe()
+
+    def _subscribe(self):
+        if getattr(self, '_later', None) is not None:
+            self.destroy_timer(self._later)
+            self._later = None
+        self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self.on_cmd, EMV_QOS)
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic,
                                  lambda m: self.feedforwards.append(FEEDFORWARD.unpack(m)),
                                  EMV_QOS)
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic,
                                  lambda m: self.metrics.append(CYCLE_METRICS.unpack(m, False)),
                                  EMV_QOS)
+        announce_ready(self, controller='stub')
 
     def on_cmd(self, msg):
         cycle, event, n0 = VALVE_COMMAND.unpack(msg)
@@ -68,6 +82,7 @@ class StubController(Node):
 
 
 def run(ctx, stub_kwargs=None, **params):
+    params.setdefault('controller_node', 'stub_controller')
     sup = SupervisorNode(learners={}, context=ctx, parameter_overrides=[
         Parameter(k, value=v) for k, v in params.items()])
     stub = StubController(ctx, **(stub_kwargs or {}))
@@ -91,6 +106,20 @@ def test_schedule_alternates_with_dwell_and_reports_metrics(ros_context):
     assert m['switch_time'] == pytest.approx(31 * T)
     assert m['peak_voltage'] == 50.0 and m['coil_energy'] == pytest.approx(40 * 50.0 * T)
     assert stub.metrics[0][CYCLE_METRICS.i_event] == -1.0
+
+
+def test_the_first_event_waits_for_the_controllers_ready_status(ros_context):
+    """A recorder's subscriptions and the controller's record publisher exist
+    before the controller subscribes (it is still designing): discovery alone
+    let the supervisor send cycle 0 into the void; the ready status does not."""
+    recorder = Node('recorder', context=ros_context)
+    for layout in (VALVE_COMMAND, FEEDFORWARD):
+        recorder.create_subscription(Float64MultiArray, layout.topic, lambda m: None, EMV_QOS)
+    sup, stub, ex = run(ros_context, {'late': 1.5}, cycles=2, dwell=0.002, record_timeout=0.5)
+    ex.add_node(recorder)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [c[:2] for c in stub.commands] == [(0.0, -1.0), (1.0, 1.0)]
+    assert [r['cycle'] for r in sup.sup.results] == [0, 1] and not sup.sup.skipped
 
 
 def test_bad_duplicate_and_missing_records_are_skipped(ros_context):

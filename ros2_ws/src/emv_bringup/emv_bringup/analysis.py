@@ -133,7 +133,7 @@ def table(summary):
     for c in summary['cycles']:
         def f(x, scale=1.0, fmt='9.4f'):
             return format(x * scale, fmt) if x is not None else ' ' * (int(fmt.split('.')[0]) - 1) + '-'
-        lines.append(f"{c['cycle'] + 1:>5} {c['event']:>5} {str(c['landed']):>6} "
+        lines.append(f"{c['cycle']:>5} {c['event']:>5} {str(c['landed']):>6} "
                      f"{f(c['contact_velocity'], 1, '+9.4f')} {f(c['travel_time'], 1e3, '9.3f')} "
                      f"{f(c['switch_time'], 1e3, '9.3f')} {f(c['rms_error'], 1e6, '7.1f')} "
                      f"{c['peak_voltage']:7.1f} {c['gas_force_peak']:+7.1f}")

@@ -58,9 +58,9 @@ def main(argv=None):
     for r in rows:
         cs = r['summary']['cycles']
         label = f"{Path(r['run']).name} ({r['controller']})"
-        ax_v.semilogy([c['cycle'] + 1 for c in cs if _abs_v(c)],
+        ax_v.semilogy([c['cycle'] for c in cs if _abs_v(c)],
                       [_abs_v(c) for c in cs if _abs_v(c)], '.-', label=label)
-        ax_t.plot([c['cycle'] + 1 for c in cs if c['travel_time'] is not None],
+        ax_t.plot([c['cycle'] for c in cs if c['travel_time'] is not None],
                   [c['travel_time'] * 1e3 for c in cs if c['travel_time'] is not None], '.-')
     ax_v.axhline(0.1, color='k', ls='--', lw=0.8)
     ax_v.set_ylabel('|impact velocity| (m/s)')

@@ -1,4 +1,4 @@
-"""``fault_drill [SCENARIO ...]``: the graph survives each fault of issue 8, measured.
+"""``fault_drill [SCENARIO ...]``: the graph survives each fault, measured.
 
 Every scenario starts plant, controller and ILC supervisor (and, where it
 matters, the recorder) as their own processes on a private ROS_DOMAIN_ID,
@@ -6,14 +6,20 @@ injects one fault, waits for the run to finish and checks what the graph
 did against what it must do.  An in-process ``fault_drill`` node watches
 /emv/cycle_metrics, /emv/feedforward and /diagnostics, and is the relay or
 the rogue publisher where a scenario needs one.  Prints one table:
-scenario, outcome, data lost, time to recover; ``--json`` writes it too.
+scenario, runs passed, outcome, data lost, time to recover; ``--json``
+writes every run too.  ``--repeat K`` runs every scenario K times and
+``--load N`` runs N busy processes beside the drill (a loaded machine, the
+way a CI gate is: a drill that passes only on an idle machine is not
+passing).
 
 The tests (tests/test_faults.py) run the same scenarios.
 """
 
 import argparse
 import json
+import math
 import os
+import statistics
 import shutil
 import signal
 import subprocess
@@ -33,6 +39,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from emv_controller.base import PHASES
+from emv_plant import domains
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
 
@@ -60,6 +67,7 @@ class Monitor(Node):
     def __init__(self, context, drop_every=0, duplicate_every=0):
         super().__init__(self.NAME, context=context)
         self.metrics, self.feedforwards, self.records, self.health = [], [], [], {}
+        self.health_at = {}      # node -> monotonic time of its last report
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic, lambda m: self.metrics.append(
             (time.monotonic(), dict(zip(CYCLE_METRICS.fields, m.data)))), EMV_QOS)
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, lambda m: self.feedforwards.append(
@@ -78,6 +86,16 @@ class Monitor(Node):
     def _on_diagnostics(self, msg):
         for status in msg.status:
             self.health[status.hardware_id] = {kv.key: kv.value for kv in status.values}
+            self.health_at[status.hardware_id] = time.monotonic()
+
+    def report_after(self, node, t, timeout=5.0):
+        """``node``'s first /diagnostics values received after time ``t``."""
+        end = time.monotonic() + timeout
+        while self.health_at.get(node, -math.inf) <= t:
+            if time.monotonic() > end:
+                raise TimeoutError(f'no /diagnostics report of {node} after the run')
+            time.sleep(0.02)
+        return self.health[node]
 
     def _relay(self, msg):
         drop, dup = self._every
@@ -289,7 +307,7 @@ def supervisor_restart(graph):
     lost = len(report.get('skipped', [])) - len(state['skipped'])
     return Result('supervisor killed, resumed from state file',
                   'recovered' if not problems else 'FAILED', f'{lost} cycle(s)',
-                  _recovery(graph, t_kill), f"resumed at cycle {state['cycle'] + 1}", problems)
+                  _recovery(graph, t_kill), f"resumed at cycle {state['cycle']}", problems)
 
 
 def plant_restart(graph):
@@ -310,6 +328,7 @@ def measurement_faults(graph):
     """A lossy link: every 211th measurement dropped, every 101st duplicated."""
     graph.start()
     report = graph.finish()
+    t_end = time.monotonic()
     problems = []
     _finished(graph, report, problems)
     if report.get('skipped'):
@@ -317,18 +336,21 @@ def measurement_faults(graph):
     relayed = graph.monitor.relayed
     if not (relayed['dropped'] and relayed['duplicated']):
         problems.append(f'the relay injected no faults: {relayed}')
-    graph.wait(lambda: 'plant_node' in graph.monitor.health, 5.0, 'plant diagnostics')
-    rejected = {k: v for k, v in graph.monitor.health['plant_node'].items()
-                if k.startswith('rejected.') and v != '0'}
+    health = graph.monitor.report_after('plant_node', t_end)
     # a duplicate (or a sample re-published while the controller waited) is answered
-    # again; the plant has moved on and rejects the second answer as stale
-    if set(rejected) - {'rejected.stale'}:
+    # again: the plant counts the second answer as a duplicate, never as rejected
+    rejected = _rejected_by_cause(health)
+    if rejected:
         problems.append(f'unexpected rejections {rejected} for {relayed}')
     return Result('dropped / duplicated measurements', 'recovered' if not problems else 'FAILED',
                   '0 cycles', None, f"{relayed['dropped']} dropped (re-published), "
-                  f"{relayed['duplicated']} duplicated, "
-                  f"{graph.monitor.counter('plant_node', 'rejected.stale'):.0f} stale answers "
-                  'rejected', problems)
+                  f"{relayed['duplicated']} duplicated, {health.get('duplicates', '?')} "
+                  'duplicate answers ignored', problems)
+
+
+def _rejected_by_cause(health):
+    return {k.split('.', 1)[1]: float(v) for k, v in health.items()
+            if k.startswith('rejected.') and float(v)}
 
 
 def corrupt_commands():
@@ -346,29 +368,62 @@ def corrupt_commands():
     return out
 
 
+#: what the plant must reject of :func:`corrupt_commands`, per cause
+CORRUPT_CAUSES = {'non_finite': 40.0, 'bad_index': 20.0, 'label': 20.0, 'field_count': 20.0}
+
+
+def _undisturbed_metrics(graph):
+    """Cycle metrics of the same graph without a fault (its own domain and folder)."""
+    domain = domains.claim()
+    ref = Graph(graph.out / 'undisturbed', domain, cycles=graph.cycles)
+    try:
+        ref.start()
+        report = ref.finish()
+        if not report.get('done'):
+            raise TimeoutError(f'the undisturbed run did not finish: {report}')
+        return [m for _, m in ref.monitor.metrics]
+    finally:
+        ref.close()
+        domains.release(domain)
+
+
+def _bits(metrics):
+    # repr round-trips a float exactly and makes NaN equal to NaN
+    return {k: repr(v) for k, v in metrics.items()}
+
+
 def rogue_burst(graph):
-    """A rogue node publishes 100 corrupt voltage commands mid-run."""
+    """A rogue node publishes 100 corrupt voltage commands mid-run: the plant
+    rejects exactly those (per cause) and the run is the undisturbed one, to
+    the last bit (lock-step does not depend on timing)."""
+    reference = _undisturbed_metrics(graph)
     graph.start()
     graph.wait_metrics(2)
     graph.wait(lambda: graph.monitor.rogue.get_subscription_count() > 0, 5.0, 'the plant')
     for msg in corrupt_commands():
         graph.monitor.rogue.publish(msg)
     report = graph.finish()
+    t_end = time.monotonic()
     problems = []
     _finished(graph, report, problems)
-    total = 0.0
+    health = {}
     try:
-        def rejected():
-            h = graph.monitor.health.get('plant_node', {})
-            return sum(float(v) for k, v in h.items() if k.startswith('rejected.'))
-        graph.wait(lambda: rejected() >= 100, 5.0, 'the plant to report 100 rejections')
-        total = rejected()
+        health = graph.monitor.report_after('plant_node', t_end)
     except TimeoutError as err:
         problems.append(str(err))
-    if total != 100:
-        problems.append(f'the plant rejected {total:.0f} of the 100 corrupt commands')
+    rejected = _rejected_by_cause(health)
+    if rejected != CORRUPT_CAUSES:
+        problems.append(f'the plant rejected {rejected}, the burst held {CORRUPT_CAUSES}')
+    metrics = [m for _, m in graph.monitor.metrics]
+    if list(map(_bits, metrics)) != list(map(_bits, reference)):
+        differ = [int(a['cycle']) for a, b in zip(metrics, reference) if _bits(a) != _bits(b)]
+        problems.append(f'the run differs from the undisturbed one: {len(metrics)} vs '
+                        f'{len(reference)} cycles, cycles {differ} differ')
+    total = sum(rejected.values())
     return Result('100 corrupt voltage commands', 'rejected all' if not problems else 'FAILED',
-                  '0 cycles', None, f'{total:.0f} rejected by the plant', problems)
+                  '0 cycles', None, f'{total:.0f} rejected by the plant, '
+                  f"{health.get('duplicates', '?')} duplicate answers; run identical to the "
+                  'undisturbed one' if not problems else f'{total:.0f} rejected', problems)
 
 
 def clock_jump(graph):
@@ -452,42 +507,80 @@ def run_scenario(name, out, domain, cycles=10):
         graph.close()
 
 
-def table(results):
-    """The drill's table as text lines."""
-    rows = [('scenario', 'outcome', 'data lost', 'time to recover', 'detail')]
-    for r in results:
-        rows.append((r.scenario, r.outcome, r.lost,
-                     '-' if r.recovery is None else f'{r.recovery:.2f} s', r.detail))
-    widths = [max(len(str(row[i])) for row in rows) for i in range(4)]
+class Load:
+    """``n`` busy processes (a spinning Python each) while the context is open."""
+
+    def __init__(self, n):
+        self.n, self.procs = int(n), []
+
+    def __enter__(self):
+        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                      for _ in range(self.n)]
+        return self
+
+    def __exit__(self, *exc):
+        for proc in self.procs:
+            proc.kill()
+            proc.wait()
+
+
+def table(runs, load=0):
+    """The drill's table as text lines: one row per scenario over its runs."""
+    rows = [('scenario', 'runs passed', 'load', 'outcome', 'data lost', 'time to recover',
+             'detail')]
+    for name, results in runs.items():
+        passed = [r for r in results if not r.problems]
+        shown = next((r for r in results if r.problems), results[-1])
+        times = [r.recovery for r in passed if r.recovery is not None]
+        recovery = '-' if not times else (f'{times[0]:.2f} s' if len(times) == 1 else
+                                          f'{statistics.median(times):.2f} s (median; '
+                                          f'{min(times):.2f}-{max(times):.2f})')
+        rows.append((shown.scenario, f'{len(passed)} of {len(results)}', str(load),
+                     shown.outcome, shown.lost, recovery, shown.detail))
+    widths = [max(len(str(row[i])) for row in rows) for i in range(len(rows[0]) - 1)]
     return [' | '.join(str(c).ljust(w) for c, w in zip(row, widths + [0])) for row in rows]
 
 
 def main(argv=None):
-    """Entry point of the ``fault_drill`` executable."""
+    """Entry point of the ``fault_drill`` executable (exit 1 if any run failed)."""
     ap = argparse.ArgumentParser(prog='fault_drill', description=__doc__.split('\n')[0])
     ap.add_argument('scenarios', nargs='*', help=f"default: all of {', '.join(SCENARIOS)}")
     ap.add_argument('--out', default='out/fault_drill', help='logs, state files and bags')
     ap.add_argument('--cycles', type=int, default=10, help='valve cycles per scenario')
-    ap.add_argument('--json', help='also write the table to this JSON file')
+    ap.add_argument('--repeat', type=int, default=1, help='runs of every scenario')
+    ap.add_argument('--load', type=int, default=0,
+                    help='busy processes beside the drill (2 loads both cores here)')
+    ap.add_argument('--json', help='also write every run to this JSON file')
     a = ap.parse_args(argv)
     unknown = set(a.scenarios) - set(SCENARIOS)
     if unknown:
         ap.error(f'unknown scenario(s) {sorted(unknown)}; choose from {list(SCENARIOS)}')
-    base = int(os.environ.get('ROS_DOMAIN_ID', '0')) or 150
-    results = []
-    for k, name in enumerate(a.scenarios or SCENARIOS):
-        out = Path(a.out) / name
-        if out.exists():
-            shutil.rmtree(out)
-        print(f'fault_drill: {name} ...', flush=True)
-        r = run_scenario(name, out, base + k, a.cycles)
-        results.append(r)
-        print(f'  {r.outcome}: {r.detail}' + ''.join(f'\n  problem: {p}' for p in r.problems),
-              flush=True)
-    print('\n'.join(table(results)))
+    if a.repeat < 1 or a.load < 0:
+        ap.error('--repeat needs >= 1 and --load >= 0')
+    names = a.scenarios or list(SCENARIOS)
+    runs = {name: [] for name in names}
+    with Load(a.load):
+        for rep in range(a.repeat):
+            for name in names:
+                out = Path(a.out) / (f'{rep}' if a.repeat > 1 else '') / name
+                if out.exists():
+                    shutil.rmtree(out)
+                print(f'fault_drill: {name}' + (f' (run {rep + 1} of {a.repeat})'
+                                                if a.repeat > 1 else '') +
+                      (f', load {a.load}' if a.load else '') + ' ...', flush=True)
+                domain = domains.claim()
+                try:
+                    r = run_scenario(name, out, domain, a.cycles)
+                finally:
+                    domains.release(domain)
+                runs[name].append(r)
+                print(f'  {r.outcome}: {r.detail}' + ''.join(f'\n  problem: {p}'
+                                                          for p in r.problems), flush=True)
+    print('\n'.join(table(runs, a.load)))
     if a.json:
-        Path(a.json).write_text(json.dumps([r._asdict() for r in results], indent=1))
-    return 0 if not any(r.problems for r in results) else 1
+        Path(a.json).write_text(json.dumps({'load': a.load, 'runs': {
+            name: [r._asdict() for r in results] for name, results in runs.items()}}, indent=1))
+    return 0 if not any(r.problems for results in runs.values() for r in results) else 1
 
 
 if __name__ == '__main__':

@@ -93,7 +93,7 @@ def judge(case, results):
 
 def _row(r):
     v, tt = r['contact_velocity'], r['travel_time']
-    return (f"| {r['cycle'] + 1} | {r['event']} | {'yes' if r['landed'] else 'MISS'} | "
+    return (f"| {r['cycle']} | {r['event']} | {'yes' if r['landed'] else 'MISS'} | "
             f"{'-' if v is None else f'{v:+.4f}'} | {'-' if tt is None else f'{tt * 1e3:.3f}'} | "
             f"{r['gas_force_peak']:+.0f} | {r.get('ilc', {}).get('reason', '') or ''} |")
 

@@ -22,13 +22,13 @@ def plot_learning_curve(summary, path):
     fig, (ax_v, ax_t) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
     for event, marker in (('open', 'o'), ('close', 's')):
         cs = [c for c in summary['cycles'] if c['event'] == event]
-        ax_v.semilogy([c['cycle'] + 1 for c in cs if c['contact_velocity'] is not None],
+        ax_v.semilogy([c['cycle'] for c in cs if c['contact_velocity'] is not None],
                       [max(abs(c['contact_velocity']), 1e-4) for c in cs
                        if c['contact_velocity'] is not None], marker, ls='-', label=event)
-        ax_t.plot([c['cycle'] + 1 for c in cs if c['travel_time'] is not None],
+        ax_t.plot([c['cycle'] for c in cs if c['travel_time'] is not None],
                   [c['travel_time'] * 1e3 for c in cs if c['travel_time'] is not None],
                   marker, ls='-', label=event)
-        misses = [c['cycle'] + 1 for c in cs if not c['landed']]
+        misses = [c['cycle'] for c in cs if not c['landed']]
         if misses:
             ax_v.plot(misses, [1.0] * len(misses), 'rx', label=f'{event} miss')
     ax_v.axhline(0.1, color='k', ls='--', lw=0.8, label='0.1 m/s')
@@ -45,10 +45,10 @@ def plot_learning_curve(summary, path):
 def plot_cycles(records, cycles, path):
     """Position, desired and reference trajectory, and coil voltage of ``cycles``."""
     fig, (ax_y, ax_u) = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
-    chosen = [(h, rows) for h, rows in records if int(h[0]) + 1 in cycles]
+    chosen = [(h, rows) for h, rows in records if int(h[0]) in cycles]
     for header, rows in chosen:
         t = [(r[S.i_t] - rows[0][S.i_t]) * 1e3 for r in rows]
-        line, = ax_y.plot(t, [r[S.i_y] * 1e3 for r in rows], label=f'cycle {int(header[0]) + 1}')
+        line, = ax_y.plot(t, [r[S.i_y] * 1e3 for r in rows], label=f'cycle {int(header[0])}')
         ax_y.plot(t, [r[S.i_y_d] * 1e3 if math.isfinite(r[S.i_y_d]) else math.nan for r in rows],
                   '--', color=line.get_color(), lw=0.8)
         ax_y.plot(t, [r[S.i_y_r] * 1e3 for r in rows], ':', color=line.get_color(), lw=0.8)
@@ -76,12 +76,12 @@ def plot_histogram(summary, path):
     plt.close(fig)
 
 
-def plot_all(summary, records, out, cycles=(1, 3, 5, 20)):
+def plot_all(summary, records, out, cycles=(0, 2, 4, 19)):
     """Write learning_curve.png, cycles.png and impact_histogram.png into ``out``."""
     out = Path(out)
     plot_learning_curve(summary, out / 'learning_curve.png')
-    n = len(summary['cycles'])
-    chosen = [c for c in cycles if c <= n] + ([n] if n not in cycles else [])
+    last = summary['cycles'][-1]['cycle'] if summary['cycles'] else 0
+    chosen = [c for c in cycles if c <= last] + ([last] if last not in cycles else [])
     plot_cycles(records, chosen, out / 'cycles.png')
     plot_histogram(summary, out / 'impact_histogram.png')
     return [out / 'learning_curve.png', out / 'cycles.png', out / 'impact_histogram.png']

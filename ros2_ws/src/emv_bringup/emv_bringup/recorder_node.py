@@ -48,6 +48,7 @@ from emv_plant.contract import CLOCK
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.node_tools import declare_specs, wall_timer
 from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+from emv_plant.readiness import announce_ready
 
 __all__ = ['PARAMETERS', 'RecorderNode', 'main', 'make_executor', 'spin_until_done']
 
@@ -161,6 +162,7 @@ class RecorderNode(Node):
             f"recording to {self.bag.path} (MCAP{', zstd' if p['compression'] else ''}, "
             f"{p['timestamp']} time), excluding {list(self._exclude)}")
         self.discover()
+        announce_ready(self, output=self.bag.path)
 
     # -- discovery --------------------------------------------------------------
 

@@ -27,6 +27,7 @@ from emv_plant.lockstep import ArrayPublisher, array_subscription
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
+from emv_plant.readiness import announce_ready
 
 __all__ = ['ControllerNode', 'PARAMETERS', 'main']
 
@@ -76,7 +77,9 @@ class ControllerNode(Node):
         model = make_model(p['model'])
         supply = p['supply_voltage'] or model.default_supply
         self.params = dict(p, supply_voltage=supply)
+        t0 = time.monotonic()
         core = make_controller(p['controller'], model, p['sample_time'], supply)
+        design_time = time.monotonic() - t0
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
                                        p['max_event_samples'], p['post_landing_samples'])
         self.rejected = Counter()
@@ -105,7 +108,11 @@ class ControllerNode(Node):
         wall_timer(self, p['measurement_timeout'] / 2.0, self._on_watchdog)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(f"controller {core.name} ({core.reference}) on model "
-                               f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V")
+                               f"{model.name}, supply {supply} V, hold {self.runner.u_hold:.3g} V, "
+                               f"designed in {design_time:.2f} s")
+        announce_ready(self, controller=core.name, model=model.name,
+                       sample_time=p['sample_time'], supply_voltage=supply,
+                       hold_voltage=self.runner.u_hold, design_time=design_time)
 
     def _reject(self, cause, text):
         self.rejected[cause] += 1

@@ -34,6 +34,7 @@ from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
+from emv_plant.readiness import ReadyWatch, announce_ready
 
 __all__ = ['PARAMETERS', 'SupervisorNode', 'main']
 
@@ -64,8 +65,14 @@ PARAMETERS = (
          'sign of the gas force'),
     Spec('plant_node', 'plant_node', 'node name', lambda x: isinstance(x, str) and bool(x),
          'node whose gas_force_peak parameter the scenario sets (simulator only)'),
+    Spec('controller_node', 'controller_node', 'node name',
+         lambda x: isinstance(x, str) and bool(x),
+         'the inner-loop node: every start (the first event, and after a restart) waits for its '
+         'ready status on /emv/ready and its own valve-command, feedforward and event-record '
+         'endpoints'),
     Spec('wait_for_recorder', '', 'node name, or empty', lambda x: isinstance(x, str),
-         'before the first event, wait until this node subscribes to every topic of the graph'),
+         'before the first event, wait until this node is ready and subscribes to every topic '
+         'of the graph'),
     Spec('wait_for_subscribers', '', 'comma-separated node names, or empty',
          lambda x: isinstance(x, str),
          'before the first event, wait until these nodes subscribe to /emv/cycle_metrics and '
@@ -124,8 +131,13 @@ class SupervisorNode(Node):
         self._gas_future = None
         self._sent_at = None
         self._commanded = set()
+        # the controller instance and endpoint gids the last command went to; a
+        # restart retires them (a SIGKILLed node's endpoints linger in discovery)
+        self._serving = (None, frozenset())
+        self._retired_instances, self._retired = set(), set()
         self._records = deque()
         self._started = False
+        self.ready = ReadyWatch(self, self._on_ready_status)
         self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
         self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
         self._metrics = self.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
@@ -142,9 +154,12 @@ class SupervisorNode(Node):
         self._plant_params = AsyncParameterClient(self, p['plant_node'])
         wall_timer(self, _TICK, self._on_tick)
         self.diagnostics = attach_diagnostics(self, self.status)
-        self.get_logger().info(f"{p['cycles']} cycles, ILC {'on' if learners else 'off'} "
-                               f"({p['controller']} on {p['model']}), gas step "
-                               f"{p['gas_force_step']} N / {p['gas_force_every']} cycles")
+        self.get_logger().info(f"{p['cycles']} cycles (numbered from 0), ILC "
+                               f"{'on' if learners else 'off'} ({p['controller']} on "
+                               f"{p['model']}), gas step {p['gas_force_step']} N / "
+                               f"{p['gas_force_every']} cycles")
+        announce_ready(self, cycles=p['cycles'], ilc=bool(learners),
+                       controller=p['controller'], model=p['model'])
 
     # -- inputs ---------------------------------------------------------------
 
@@ -155,8 +170,8 @@ class SupervisorNode(Node):
         except (OSError, ValueError, KeyError, TypeError) as err:
             raise ValueError(f'state_file {path}: cannot resume from it ({err}); move it away '
                              'to start afresh') from None
-        self.get_logger().info(f'resuming from {path} at cycle {self.sup.cycle + 1} '
-                               f'of {self.sup.cycles}')
+        self.get_logger().info(f'resuming from {path} at cycle {self.sup.cycle} '
+                               f'({self.sup.cycles} cycles)')
 
     def _save(self):
         """Write the state file atomically (a crash leaves the old or the new one)."""
@@ -172,6 +187,10 @@ class SupervisorNode(Node):
         self.rejected[cause] += 1
         self.get_logger().warning(f'rejected ({cause}, {self.rejected[cause]} so far): {text}',
                                   throttle_duration_sec=1.0)
+
+    def _on_ready_status(self, name, instance, summary):
+        details = ', '.join(f'{k} {v}' for k, v in summary.items())
+        self.get_logger().info(f'{name} ready (instance {instance[:8]}): {details}')
 
     def _on_contact(self, msg):
         try:
@@ -232,8 +251,12 @@ class SupervisorNode(Node):
         """Plant or controller restarted: skip the awaited cycle, discover the graph
         again, re-apply the gas force, time the next release afresh."""
         self.resyncs[reason.replace(' ', '_')] += 1
-        self.get_logger().error(f'{reason}: cycle {self.sup.cycle + 1} skipped, '
+        self.get_logger().error(f'{reason}: cycle {self.sup.cycle} skipped, '
                                 'resynchronising')
+        if reason.startswith('controller'):
+            instance, gids = self._serving
+            self._retired_instances.add(instance)
+            self._retired |= gids
         self.sup.resync(reason, None if reason == 'plant restarted' else self._truth_n or 0)
         self._records.clear()
         self._sent_at = None
@@ -279,30 +302,51 @@ class SupervisorNode(Node):
         self._command()
 
     def _ready(self):
-        """Discovery gate before the first event: controller and plant matched,
-        and (if named) the recorder subscribed to every topic and the
-        ``wait_for_subscribers`` to the supervisor's results, so nothing of
-        the run is missed."""
-        if self._valve.get_subscription_count() == 0 or self._ff.get_subscription_count() == 0:
+        """Gate before the first event and after a restart: the controller has
+        said it is ready (a new instance after a restart) and its own endpoints
+        are matched, the plant's data flows, and (if named) the recorder is
+        ready and subscribed to every topic and the ``wait_for_subscribers`` to
+        the supervisor's results, so nothing of the run is missed."""
+        name = self.params['controller_node']
+        instance = self.ready.instance(name)
+        if instance is None or instance in self._retired_instances:
+            return False
+        gids = self._controller_endpoints()
+        if gids is None:
             return False
         plant = (PLANT_CONTACT.topic, PLANT_TRUTH.topic) if self.params['plant_truth'] else (
             MEASUREMENT.topic,)
-        for topic in (EVENT_RECORD.topic,) + plant:
-            if self.count_publishers(topic) == 0:
-                return False
+        if any(self.count_publishers(topic) == 0 for topic in plant):
+            return False
         if not self.truth:
             return False     # matched, but the data path is up only once sample 0 arrived
         recorder = self.params['wait_for_recorder']
-        if recorder and not all(self._subscribed(recorder, topic) for topic in _GRAPH_TOPICS
-                                # not in this graph: a driver has no /clock, no truth
-                                if self.count_publishers(topic)):
+        if recorder and (self.ready.instance(recorder) is None or not all(
+                self._subscribed(recorder, topic) for topic in _GRAPH_TOPICS
+                # not in this graph: a driver has no /clock, no truth
+                if self.count_publishers(topic))):
             return False
         names = [n.strip() for n in self.params['wait_for_subscribers'].split(',') if n.strip()]
         if not all(self._subscribed(name, topic) for name in names
                    for topic in (CYCLE_METRICS.topic, FEEDFORWARD.topic)):
             return False
-        self.get_logger().info('graph discovered: starting')
+        self._serving = (instance, gids)
+        self.get_logger().info(f'{name} (instance {instance[:8]}) and the graph are ready: '
+                               f'starting at cycle {self.sup.cycle}')
         return True
+
+    def _controller_endpoints(self):
+        """gids of the controller node's live valve-command and feedforward
+        subscriptions and event-record publisher, or None while one is missing."""
+        name, gids = self.params['controller_node'], set()
+        for topic, infos in ((VALVE_COMMAND.topic, self.get_subscriptions_info_by_topic),
+                             (FEEDFORWARD.topic, self.get_subscriptions_info_by_topic),
+                             (EVENT_RECORD.topic, self.get_publishers_info_by_topic)):
+            mine = {bytes(i.endpoint_gid) for i in infos(topic) if i.node_name == name}
+            if not mine - self._retired:
+                return None
+            gids |= mine
+        return frozenset(gids)
 
     def _subscribed(self, node_name, topic):
         return any(info.node_name == node_name
@@ -324,7 +368,7 @@ class SupervisorNode(Node):
             # the valve moved without us (resumed after the controller finished the
             # cycle in flight) or not at all (a lost command): the other way, then
             event = sup.next_event = -event
-            self.get_logger().warning(f'cycle {sup.cycle + 1}: the valve is already '
+            self.get_logger().warning(f'cycle {sup.cycle}: the valve is already '
                                       f"{'closed' if event < 0 else 'open'}; it "
                                       f"{'opens' if event < 0 else 'closes'} instead")
         try:
@@ -350,8 +394,9 @@ class SupervisorNode(Node):
         v, tt = m['contact_velocity'], m['travel_time']
         impact = 'no impact' if v is None else f'v_c = {v:+.4f} m/s'
         travel = 'travel -' if tt is None else f'travel {tt * 1e3:.3f} ms'
-        self.get_logger().info(f"cycle {m['cycle'] + 1}/{self.sup.cycles} {m['event']}: "
-                               f"{'landed' if m['landed'] else 'MISS'}, {impact}, {travel}")
+        self.get_logger().info(f"cycle {m['cycle']} {m['event']} ({len(self.sup.results)} of "
+                               f"{self.sup.cycles}): {'landed' if m['landed'] else 'MISS'}, "
+                               f"{impact}, {travel}")
 
     def flush(self, timeout=2.0):
         """Wait until every subscriber acknowledged what was published (reliable

@@ -13,7 +13,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 __all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMERGENCY_STOP', 'EMV_QOS', 'EVENT_RECORD',
            'FEEDFORWARD', 'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH',
-           'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
+           'READY', 'READY_QOS', 'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
 
 #: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
 EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
@@ -25,6 +25,14 @@ DIAGNOSTICS = '/diagnostics'
 #: std_msgs/msg/Bool to driver_node: true latches the emergency stop (coils off
 #: until the driver restarts); the graph's own topic, not in CONTRACT.md
 EMERGENCY_STOP = '/emv/emergency_stop'
+#: diagnostic_msgs/msg/DiagnosticStatus, one per node once its design is done and
+#: its endpoints exist: name = node name, message 'ready', hardware_id = the
+#: node's instance (new at every start), values = its design summary
+READY = '/emv/ready'
+#: latched: a node that starts later still gets every live node's last status (a
+#: publisher sends one; the depth is the reader's, which holds one per node)
+READY_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                       depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class FieldError(ValueError):

@@ -44,6 +44,9 @@ class Plant:
                                p['current_noise'], p['position_lsb'], p['current_lsb'],
                                flux=p['flux_sensor'])
         self.rejected = Counter()
+        #: second deliveries of the last integrated command (not rejections)
+        self.duplicates = 0
+        self._applied = None
         self.late = 0
         self.watchdog_trips = 0
         self.contacts = 0
@@ -67,9 +70,16 @@ class Plant:
     def command(self, n, u_l, u_u):
         """Lock-step: integrate one sample if ``n`` is the awaited sample.
 
-        Returns the contacts inside the sample; raises :class:`Rejected`
-        (counted in :attr:`rejected`) otherwise.
+        Returns the contacts inside the sample.  The same command for the
+        sample just integrated again (a controller answers a re-published
+        sample whose first answer was still in flight) is counted in
+        :attr:`duplicates` and returns None: it is no fault, and counting it
+        as rejected made a rogue-burst drill count 101 of 100.  Anything else
+        raises :class:`Rejected` (counted in :attr:`rejected`).
         """
+        if (n, u_l, u_u) == self._applied:
+            self.duplicates += 1
+            return None
         try:
             check_command(n, u_l, u_u)
             if n < self.sim.n:
@@ -79,6 +89,7 @@ class Plant:
         except Rejected as err:
             self.rejected[err.cause] += 1
             raise
+        self._applied = (n, u_l, u_u)
         self.held = self._voltages(u_l, u_u)
         return self._step()
 
@@ -112,6 +123,6 @@ class Plant:
     def status(self):
         """Counters for logs and diagnostics."""
         return {'sample': self.sim.n, 'contacts': self.contacts,
-                'rejected': dict(self.rejected), 'late': self.late,
+                'rejected': dict(self.rejected), 'duplicates': self.duplicates, 'late': self.late,
                 'watchdog_trips': self.watchdog_trips,
                 'clipped': self.actuator.clipped, 'stiff_samples': self.sim.stiff_samples}

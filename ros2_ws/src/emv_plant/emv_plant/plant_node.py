@@ -24,6 +24,7 @@ from emv_plant.lockstep import ArrayPublisher, ClockPublisher, array_subscriptio
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
 from emv_plant.plant import Plant, Rejected
+from emv_plant.readiness import announce_ready
 
 __all__ = ['PlantNode', 'main']
 
@@ -64,6 +65,9 @@ class PlantNode(Node):
             f"{self.params['mode']}, T = {self.params['sample_time']} s, supply "
             f"{self.params['supply_voltage']} V, initial {self.params['initial_state']}")
         self._publish_sample()
+        announce_ready(self, model=self.params['model'], sample_time=self.params['sample_time'],
+                       mode=self.params['mode'], supply_voltage=self.params['supply_voltage'],
+                       sensor_noise=self.params['sensor_noise'])
 
     # -- wire -> plant --------------------------------------------------------
 
@@ -88,6 +92,8 @@ class PlantNode(Node):
             contacts = self.plant.command(*cmd)
         except Rejected as err:
             self._warn_rejected(err.cause, err)
+            return
+        if contacts is None:     # a second delivery of the command just integrated
             return
         self._publish_contacts(contacts)
         self._publish_sample()

@@ -1,0 +1,52 @@
+"""The readiness handshake: a node counts as ready when it says so.
+
+Discovery proves that an endpoint exists, not that the node behind it can
+serve it (a recorder's subscription to /emv/valve_command once satisfied the
+supervisor's gate while the controller's was not yet matched, and the first
+event was lost).  So each node, once its design is done and every endpoint
+is created, publishes one latched status on :data:`~emv_plant.contract.READY`
+(:func:`announce_ready`); a node that depends on another waits for that
+status (:class:`ReadyWatch`).  The status carries an instance id that is new
+at every start, so a waiter can tell a restarted node from the one it served.
+"""
+
+import uuid
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+from emv_plant.contract import READY, READY_QOS
+
+__all__ = ['ReadyWatch', 'announce_ready']
+
+
+def announce_ready(node, **summary):
+    """Publish ``node``'s ready status with its design ``summary``; return its
+    instance id.  Call it last in the constructor (after every endpoint)."""
+    instance = uuid.uuid4().hex
+    # the node keeps its publishers: the latched sample lives as long as the node
+    node.create_publisher(DiagnosticStatus, READY, READY_QOS).publish(DiagnosticStatus(
+        level=DiagnosticStatus.OK, name=node.get_name(), message='ready', hardware_id=instance,
+        values=[KeyValue(key=k, value=str(v)) for k, v in summary.items()]))
+    return instance
+
+
+class ReadyWatch:
+    """The ready statuses ``node`` has seen: node name -> (instance, summary)."""
+
+    def __init__(self, node, on_ready=None):
+        self.ready = {}
+        self._on_ready = on_ready
+        node.create_subscription(DiagnosticStatus, READY, self._on_status, READY_QOS)
+
+    def _on_status(self, msg):
+        if msg.message != 'ready' or not msg.hardware_id:
+            return
+        entry = (msg.hardware_id, {kv.key: kv.value for kv in msg.values})
+        if self.ready.get(msg.name, (None,))[0] != entry[0]:
+            self.ready[msg.name] = entry
+            if self._on_ready is not None:
+                self._on_ready(msg.name, *entry)
+
+    def instance(self, name):
+        """Instance id of node ``name``'s last ready status, or None."""
+        return self.ready.get(name, (None,))[0]

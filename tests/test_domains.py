@@ -1,0 +1,52 @@
+"""Domain ids: no two live claims share one, a given-back id rests, a dead owner's is freed."""
+
+import subprocess
+import sys
+
+import pytest
+
+from emv_plant import domains
+
+
+@pytest.fixture
+def pool(tmp_path, monkeypatch):
+    monkeypatch.setenv('EMV_DOMAIN_DIR', str(tmp_path))
+    return tmp_path
+
+
+def test_live_claims_never_share_an_id(pool):
+    got = [domains.claim() for _ in domains.POOL]
+    assert sorted(got) == sorted(domains.POOL)
+    with pytest.raises(RuntimeError, match='no free ROS_DOMAIN_ID'):
+        domains.claim()
+
+
+def test_a_given_back_id_rests_for_the_cooldown(pool, monkeypatch):
+    first = domains.claim()
+    domains.release(first)
+    others = [domains.claim() for _ in range(len(domains.POOL) - 1)]
+    assert first not in others
+    with pytest.raises(RuntimeError):
+        domains.claim()          # the only one left is cooling down
+    monkeypatch.setattr(domains, 'COOLDOWN', 0.0)
+    assert domains.claim() == first
+
+
+def test_a_dead_owners_claim_is_given_back_when_found(pool, monkeypatch):
+    dead = subprocess.run([sys.executable, '-c', 'import os; print(os.getpid())'],
+                          capture_output=True, text=True, check=True)
+    for domain in domains.POOL:      # a crashed run held them all
+        (pool / str(domain)).write_text(dead.stdout.strip())
+    monkeypatch.setattr(domains, 'COOLDOWN', 0.0)
+    # found dead on this pass (given back now, the cool-down runs from here) ...
+    with pytest.raises(RuntimeError):
+        domains.claim()
+    # ... and free on the next
+    assert domains.claim() in domains.POOL
+
+
+def test_command_line_claims_for_the_named_process(pool):
+    r = subprocess.run([sys.executable, '-m', 'emv_plant.domains', 'claim', '--pid', '1'],
+                       capture_output=True, text=True, check=True)
+    domain = int(r.stdout)
+    assert domain in domains.POOL and (pool / str(domain)).read_text() == '1'
