@@ -8,7 +8,16 @@ boundary.  States are plain float sequences ``(y, v, phi_l, phi_u, ...)``:
 numpy on a 4-element state costs ten times more than floats on the hot path.
 """
 
+import math
+
+from scipy.optimize import brentq
+
 __all__ = ['ActuatorModel', 'ModelParameterError']
+
+#: coil current (A) below which flux and current carry no gap information
+SELF_SENSING_MIN_CURRENT = 1.0e-6
+# rounding (m) of a closed-form gap that still counts as within the stroke
+_GAP_ROUNDING = 1.0e-12
 
 
 class ModelParameterError(ValueError):
@@ -57,6 +66,40 @@ class ActuatorModel:
     def coil_resistance(self):
         """Return the coil resistance (Ohm)."""
         raise NotImplementedError
+
+    def gap_from_flux(self, phi, i, margin=0.0):
+        """Self-sensing: the air gap (m) at which a coil carrying ``i`` has flux
+        linkage ``phi``, the inverse of :meth:`flux_from_current` over the gap.
+
+        Returns NaN where it is not invertible: ``abs(i)`` below
+        ``SELF_SENSING_MIN_CURRENT``, flux and current of opposite signs, or no
+        gap within ``[-margin, 2 y_seat + margin]`` gives this flux (``margin``
+        > 0 admits noisy readings just beyond the stroke).  This generic
+        version finds the root with scipy's brentq (the flux falls
+        monotonically with the gap at a fixed current); models override it
+        with their closed form.
+        """
+        if not self._invertible(phi, i):
+            return math.nan
+        lo, hi = -margin - _GAP_ROUNDING, 2.0 * self.y_seat + margin + _GAP_ROUNDING
+
+        def miss(gap):
+            return self.flux_from_current(i, gap) - phi
+        if miss(lo) * miss(hi) > 0.0:
+            return math.nan
+        gap = brentq(miss, lo, hi, xtol=1e-15, rtol=4.0 * 2.220446049250313e-16)
+        return self._in_stroke(gap, margin)
+
+    def _invertible(self, phi, i):
+        return abs(i) >= SELF_SENSING_MIN_CURRENT and phi * i > 0.0
+
+    def _in_stroke(self, gap, margin):
+        """``gap`` if it lies within ``[-margin, 2 y_seat + margin]`` (up to
+        rounding, then clipped to it), else NaN."""
+        lo, hi = -margin, 2.0 * self.y_seat + margin
+        if not lo - _GAP_ROUNDING <= gap <= hi + _GAP_ROUNDING:
+            return math.nan
+        return min(max(gap, lo), hi)
 
     def stiffness_rate(self, s):
         """Largest local decay rate (1/s) of state ``s``; default: constant."""

@@ -131,6 +131,26 @@ class Chung2007(ActuatorModel):
         lam = self.lambda_s * (1.0 - math.exp(-abs(i) * self.f(gap)))
         return (lam if i >= 0.0 else -lam) + self.l_0 * i
 
+    def gap_from_flux(self, lam, i, margin=0.0):
+        """Closed-form inverse of Eq. (1) (with ``l_0``) over the gap:
+        f = -ln(1 - (|lambda| - l_0 |i|) / lambda_s) / |i|, then
+        gap = 2 C_1 / (f - C_3) - (C_2 - y_seat).  ``i`` is the magnetising
+        current (with eddy currents the terminal current differs from it).
+        NaN where not invertible (see ActuatorModel.gap_from_flux), which
+        includes deep saturation, where the flux no longer depends on the gap
+        within float64 resolution.
+        """
+        if not self._invertible(lam, i):
+            return math.nan
+        a = abs(i)
+        unsat = 1.0 - (abs(lam) - self.l_0 * a) / self.lambda_s
+        if not 0.0 < unsat < 1.0:
+            return math.nan
+        f = -math.log(unsat) / a
+        if f <= self.c3:
+            return math.nan
+        return self._in_stroke(2.0 * self.c1 / (f - self.c3) - self.c2 + self.y_seat, margin)
+
     def coil_resistance(self):
         """R_c = 0.52 Ohm."""
         return self.r_c

@@ -78,6 +78,16 @@ class Hoffmann2003(ActuatorModel):
         """Phi = L(gap) I, the inverse of f_I."""
         return self.inductance(gap) * i
 
+    def gap_from_flux(self, phi, i, margin=0.0):
+        """Closed-form inverse of Phi = L(gap) I: gap = -Y_f ln(1 - (L_f - Phi / I) / dL_f)
+        (NaN where not invertible, see ActuatorModel.gap_from_flux)."""
+        if not self._invertible(phi, i):
+            return math.nan
+        arg = 1.0 - (self.l_f - phi / i) / self.dl_f
+        if arg <= 0.0:
+            return math.nan
+        return self._in_stroke(-self.y_f * math.log(arg), margin)
+
     def coil_resistance(self):
         """R = 50 Ohm."""
         return self.resistance

@@ -11,6 +11,8 @@ The papers measure ``z`` from the lower coil (0..2l); the wire carries
 ``y = z - l``.
 """
 
+import math
+
 from emv_plant.models.base import ActuatorModel
 
 __all__ = ['Peterson2006']
@@ -59,6 +61,13 @@ class Peterson2006(ActuatorModel):
         signed like the current."""
         lam = (2.0 * self.k_a * self.force_map(i, gap)) ** 0.5
         return lam if i >= 0.0 else -lam
+
+    def gap_from_flux(self, lam, i, margin=0.0):
+        """Closed-form inverse of seed 002 Eq. (8): gap = i k_a / lambda - k_b
+        (NaN where not invertible, see ActuatorModel.gap_from_flux)."""
+        if not self._invertible(lam, i):
+            return math.nan
+        return self._in_stroke(i * self.k_a / lam - self.k_b, margin)
 
     def coil_resistance(self):
         """r = 6 Ohm."""
