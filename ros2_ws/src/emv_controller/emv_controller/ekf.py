@@ -24,12 +24,18 @@ seat; a prediction that crosses a seat lands plastically; a correction that
 carries the estimate past a seat is clipped onto it (and lands if it moves
 into the seat).
 
-Written by hand rather than with filterpy: its ``ExtendedKalmanFilter``
-works on numpy arrays, whose per-call overhead on 5-6 element states costs
-more than the whole plain-float update (measured in
-``benchmarks/estimators.py``), and it has no notion of a constraint such as
-the seats.  UKF was not chosen: its 2n + 1 sigma points would each need an
-RK4 step of the model, about ten times the cost of one Jacobian.
+Written by hand rather than with filterpy: filterpy's
+``ExtendedKalmanFilter`` has no notion of a constraint such as the seats (the
+hybrid seated / in-flight prediction above), and its prediction is a linear
+``F x`` (or a user ``predict_x``) without the model's RK4.  Its numpy matrix
+work is not slower, though: measured on this 2-core machine under load, 5
+states and 5 readings, filterpy 1.4.5 ``predict`` + ``update`` p50 55 us
+against 85 us for the plain-float kernels here (second-order F, F P F' + Q,
+five scalar updates).  The kernels stay plain functions so that they can be
+compiled (numba, a later issue); numpy for the covariance alone would save
+about a third of today's update.  UKF was not chosen: its 2n + 1 sigma points
+would each need an RK4 step of the model, about ten times the cost of one
+Jacobian.
 """
 
 import math

@@ -32,6 +32,8 @@ __all__ = ['LinearKalman', 'linear_model']
 
 # central-difference steps for the upper coil and measurement Jacobians
 _DY, _DC = 1.0e-9, 1.0e-7
+# speed (m/s) at which the augmented force's random walk is taken
+_SPEED = 1.0
 
 
 def linear_model(model, sample_time, noise, process=DEFAULT_PROCESS, augment=('force',)):
@@ -66,7 +68,9 @@ def linear_model(model, sample_time, noise, process=DEFAULT_PROCESS, augment=('f
         if name == 'force':
             a[1, j] = 1.0 / model.mass
             g.append(np.eye(n)[j])
-            q.append(process.force_rate)
+            # a fixed gain: the speed-proportional share at 1 m/s, a typical
+            # speed through the last millimetre
+            q.append(math.hypot(process.force_rate, process.force_slope * _SPEED))
         else:   # resistance: effective voltage -rho R i0 = -rho u0 on the lower coil
             a[:, j] = -lin.u0 * b[:, 0]
             g.append(np.eye(n)[j])
