@@ -13,7 +13,8 @@ usage: scripts/run_testbench.sh [options]
   --model NAME          hoffmann2003 | hoffmann2003_printed | peterson2006 | chung2007
                         (default hoffmann2003)
   --no-ilc              inner loop only, no learning
-  --gas-force-ramp N    gas-force peak grows by N newtons every 10 cycles (default 0)
+  --gas-force-ramp N    gas-force peak grows by N newtons every 10 openings (default 0)
+  --gas-force-max F     the peak stops growing at F newtons (default 20)
   --gas-force-sign +|-  + opposes the opening (default), - aids it
   --noise on|off        seed 000 sensor noise (default off)
   --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
@@ -30,7 +31,7 @@ Writes DIR/bag (rosbag2, MCAP), DIR/summary.json, DIR/cycles.csv, DIR/*.png, DIR
 EOF
 }
 
-cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 sign=1.0 noise=false out=""
+cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 ramp_max=20.0 sign=1.0 noise=false out=""
 driver=false fake=false sysfs_root="" sample_time=0.002 composed=false
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -39,6 +40,7 @@ while [ $# -gt 0 ]; do
     --model) model=$2; shift 2;;
     --no-ilc) ilc=false; shift;;
     --gas-force-ramp) ramp=$2; shift 2;;
+    --gas-force-max) ramp_max=$2; shift 2;;
     --gas-force-sign) case "$2" in +) sign=1.0;; -) sign=-1.0;;
                         *) echo "run_testbench: --gas-force-sign takes + or -" >&2; exit 2;; esac
                       shift 2;;
@@ -57,6 +59,8 @@ done
 case "$cycles" in ''|*[!0-9]*) echo "run_testbench: --cycles takes a positive integer" >&2; exit 2;; esac
 case "$ramp" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-ramp takes newtons >= 0" >&2; exit 2;; esac
 [[ "$ramp" == *.* ]] || ramp="$ramp.0"
+case "$ramp_max" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-max takes newtons >= 0" >&2; exit 2;; esac
+[[ "$ramp_max" == *.* ]] || ramp_max="$ramp_max.0"
 if [ $driver = true ] && [ $composed = true ]; then
   echo "run_testbench: --composed runs the simulator; not with --driver" >&2; exit 2
 fi
@@ -106,7 +110,7 @@ interrupted=0
 on_signal() { interrupted=1; echo; echo "run_testbench: stopping (signal); keeping what was recorded"; }
 trap on_signal INT TERM
 
-echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $ramp N/10 cycles" \
+echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $ramp N/10 openings up to $ramp_max N" \
      "(sign $sign), noise $noise, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $out"
 start recorder emv_bringup recorder_node --ros-args -p "output:=$out/bag"
 sleep 1 || true   # the recorder discovers the topics as they appear; give it a head start
@@ -115,7 +119,7 @@ if [ $composed = true ]; then   # one process, logged as the supervisor (it ends
   watched=(recorder)
   start supervisor emv_bringup composed --ros-args --params-file "$config" \
     -p "sensor_noise:=$noise" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
-    -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
 elif [ $driver = true ]; then   # real time: every node at the driver's sample period
   plant=driver
   # the fast transport is for lock-step; against the real-time driver it answered
@@ -147,7 +151,7 @@ if [ $composed = false ]; then
     -p "controller:=$controller" "${timing[@]}" ${timing[@]:+-p wait_for_supervisor:=false}
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
     -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
-    -p "gas_force_step:=$ramp" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
     ${timing[@]:+-p plant_truth:=false}
   watched[0]=$plant
 fi

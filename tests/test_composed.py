@@ -46,7 +46,7 @@ def _messages(bag):
 
 def _run(tmp_path, domain, *extra):
     out = tmp_path / ('composed' if extra else 'processes')
-    r = subprocess.run(['bash', str(SCRIPT), '--cycles', '12', '--gas-force-ramp', '20',
+    r = subprocess.run(['bash', str(SCRIPT), '--cycles', '20', '--gas-force-ramp', '20',
                         '--out', str(out), *extra],
                        env=dict(os.environ, ROS_DOMAIN_ID=str(domain)), capture_output=True,
                        text=True, timeout=300)
@@ -56,10 +56,12 @@ def _run(tmp_path, domain, *extra):
 
 @pytest.mark.slow
 def test_composed_run_is_bit_identical_to_the_multi_process_run(tmp_path, ros_domain):
-    # ILC on, and a gas-force step at cycle 10 (a parameter service call between events)
+    # ILC on, and a gas-force step at the 10th opening, cycle 18 (a parameter
+    # service call between events)
     summary, bag = _run(tmp_path, ros_domain)
     summary_c, bag_c = _run(tmp_path, ros_domain, '--composed')
-    assert len(summary['cycles']) == 12 and all(c['landed'] for c in summary['cycles'])
+    assert len(summary['cycles']) == 20
+    assert all(c['landed'] or c['recovered'] for c in summary['cycles'])
     assert json.dumps(summary_c['cycles']) == json.dumps(summary['cycles'])
     for topic in EXACT + PER_SAMPLE:
         assert bag[topic], topic

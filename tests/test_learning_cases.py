@@ -1,38 +1,57 @@
-"""Issue 4's three learning cases through the node graph (plant, controller,
-supervisor in one process, lock-step, default plant), 100 cycles each, with
-the project's best ILC settings (``emv_bringup.learning_cases``, which also
-writes the tables and plots of both settings into docs/cases/).
+"""The soft-landing cases (``emv_bringup.learning_cases``), 200 cycles each, with the
+project's best ILC settings.
 
-The targets are the issue's; where the project does not reach one the test is
-a strict xfail naming the reason found, so it fails loudly once it passes.
+They run through :func:`emv_bringup.run.run`, the node graph's loop without
+DDS (``tests/test_run.py`` shows it equal to the nodes, event by event);
+``scripts/learning_cases.sh`` runs the same configurations through the nodes
+for docs/cases/.  The targets are the issue's, per direction over learning
+iterations 21-100; where the project does not reach one the test is a strict
+xfail naming the reason found, so it fails loudly once it passes.
 """
 
 import pytest
 
-from emv_bringup.learning_cases import judge, learn
+from emv_bringup.learning_cases import config, judge
+from emv_bringup.run import run
 
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.xfail(strict=True, reason='settles at 0.051-0.056 m/s, 4.16 ms: the LQR landing '
-                   'map is fractured (land / turn back / creep within 0.2 V of preset), so the '
-                   'learner backs off to the softest input seen before reaching 0.05 m/s')
-def test_case1_no_gas_no_noise(ros_context):
-    met, text = judge('case1', learn(ros_context, 'case1'))
+def _judge(case):
+    met, text = judge(case, run(config(case)))
     assert met, text
 
 
-@pytest.mark.parametrize('case', ['case2+', 'case2-'])
-@pytest.mark.xfail(strict=True, reason='+: opening events stay in late landings (7.5-8 ms) '
-                   'that the learner does not learn from, 38/80 soft; -: misses and hard landings')
-def test_case2_gas_force_ramp(ros_context, case):
-    met, text = judge(case, learn(ros_context, case))
-    assert met, text
+@pytest.mark.parametrize('case', ['case1', 'case3'])
+def test_soft_without_gas(case):
+    _judge(case)
 
 
-@pytest.mark.xfail(strict=True, reason='seed 000 position noise (sigma ~0.1 mm) through the '
-                   'LQR observer (poles 4x the closed loop) puts ~20 V of noise on the coil: '
-                   'the armature is not held after contact and drifts off the seat')
-def test_case3_sensor_noise(ros_context):
-    met, text = judge('case3', learn(ros_context, 'case3'))
-    assert met, text
+@pytest.mark.xfail(strict=True, reason='each gas-force step moves the boundary of the fractured '
+                   'landing map by about 2.2 V (1.1 V per N, hoffmann2003), so the first event '
+                   'after it lands late; above about 6 N the lqr loop lands on time no softer '
+                   'than about 0.1 m/s at any constant preset (the flux at the switch that the '
+                   'energy needs also pulls the armature in too fast)')
+def test_case2_opposing_gas_force_ramp():
+    _judge('case2+')
+
+
+@pytest.mark.xfail(strict=True, reason='closing events that touch the upper seat with too '
+                   'little flux leave it, and the simulator then applies the opening gas force '
+                   '(up to -20 N at the upper seat), which pulls them off every time: caught, '
+                   'but counted as misses')
+def test_case2_aiding_gas_force_ramp():
+    _judge('case2-')
+
+
+@pytest.mark.xfail(strict=True, reason='as case 2+: the openings above about 6 N of gas force')
+def test_case4_noise_and_gas_force_ramp():
+    _judge('case4')
+
+
+@pytest.mark.xfail(strict=True, reason='posflux on peterson2006 has no soft on-time branch at '
+                   'a constant preset: within 4.5 ms it lands at 0.27 m/s or harder, slower '
+                   'presets stall and creep in after about 12 ms; the learner shapes no '
+                   'trajectory that lands within its window yet')
+def test_case5_posflux_peterson2006():
+    _judge('case5')

@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from ruamel.yaml import YAML
 from std_msgs.msg import Float64MultiArray, String
 
-from emv_plant.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH
+from emv_plant.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH, READY
 
 _SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
 if str(_SRC / 'emv_bringup') not in sys.path:   # the sources under test, not an old install
@@ -229,8 +229,8 @@ def info_of(node):
 
 def test_records_every_topic_without_loss(ros_context, tmp_path):
     bag = tmp_path / 'bag'
-    rec = InProcess(ros_context, output=str(bag), topics_exclude=['/debug/*', DIAGNOSTICS],
-                    discovery_period=0.05)
+    rec = InProcess(ros_context, output=str(bag),
+                    topics_exclude=['/debug/*', DIAGNOSTICS, READY], discovery_period=0.05)
     pub = Publisher(ros_context)
     try:
         pub.wait_matched()
@@ -257,7 +257,7 @@ def test_sweep_writes_what_no_executor_was_told_of(ros_context, tmp_path):
     pub = Publisher(ros_context)
     node = RecorderNode(context=ros_context, parameter_overrides=[
         Parameter('output', value=str(tmp_path / 'bag')),
-        Parameter('topics_exclude', value=['/debug/*', DIAGNOSTICS, CLOCK])])
+        Parameter('topics_exclude', value=['/debug/*', DIAGNOSTICS, READY, CLOCK])])
     try:
         end = time.monotonic() + 15.0
         while pub.meas.get_subscription_count() == 0 or pub.truth.get_subscription_count() == 0:
@@ -282,7 +282,7 @@ def test_sweep_writes_what_no_executor_was_told_of(ros_context, tmp_path):
 def test_sim_time_stamps_from_clock(ros_context, tmp_path):
     bag = tmp_path / 'bag'
     rec = InProcess(ros_context, output=str(bag), timestamp='sim', discovery_period=0.05,
-                    topics_exclude=['/debug/*', DIAGNOSTICS])
+                    topics_exclude=['/debug/*', DIAGNOSTICS, READY])
     pub = Publisher(ros_context)
     n = 300
     try:
@@ -309,7 +309,7 @@ def test_latched_and_mixed_reliability_topics(ros_context, tmp_path):
         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     latched.publish(String(data='before the recorder'))   # kept for a transient-local reader
     rec = InProcess(ros_context, output=str(bag), discovery_period=0.05,
-                    topics_exclude=[DIAGNOSTICS])
+                    topics_exclude=[DIAGNOSTICS, READY])
     reliable = node.create_publisher(String, '/x', 10)
     try:
         end = time.monotonic() + 10
@@ -345,7 +345,7 @@ def start_recorder(context, bag, **popen):
                                            os.environ.get('PYTHONPATH', '')]))
     return subprocess.Popen([sys.executable, '-m', 'emv_bringup.recorder_node', '--ros-args',
                              '-p', f'output:={bag}',
-                             '-p', 'topics_exclude:=[/debug/*,/diagnostics]',
+                             '-p', f'topics_exclude:=[/debug/*,{DIAGNOSTICS},{READY}]',
                              '-p', 'discovery_period:=0.05'], env=env, **popen)
 
 

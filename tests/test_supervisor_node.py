@@ -70,7 +70,7 @@ class StubController(Node):
             rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
                          y + 1e-5 if k > 30 else math.nan, math.nan))
         self.contact.publish(PLANT_CONTACT.pack(((n0 + 34.5) * T, event * 0.2, event)))
-        header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0)
+        header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0, -1.0, event)
         if how == 'bad_shape':
             msg = EVENT_RECORD.pack(header, rows)
             msg.data = list(msg.data)[:-3]
@@ -143,8 +143,9 @@ def test_gas_force_scenario_steps_the_plant_parameter(ros_context):
                         gas_force_sign=-1.0)
     ex.add_node(plant)
     spin_until(ex, lambda: sup.sup.done)
-    assert plant.plant.sim.gas_force_peak == pytest.approx(-4.0)
-    assert [r['gas_force_peak'] for r in sup.sup.results] == [0.0, 0.0, -2.0, -2.0, -4.0]
+    # counted in openings (cycles 0, 2, 4 are the 1st, 2nd, 3rd): the 2nd one steps
+    assert plant.plant.sim.gas_force_peak == pytest.approx(-2.0)
+    assert [r['gas_force_peak'] for r in sup.sup.results] == [0.0, 0.0, -2.0, -2.0, -2.0]
 
 
 def test_without_truth_topics_figures_come_from_the_sensors(ros_context):

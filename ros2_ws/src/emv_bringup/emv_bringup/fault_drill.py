@@ -295,12 +295,14 @@ def supervisor_restart(graph):
         event = int(header[h.i_event])
         saved = state['learners'][str(event)]
         u_pre, y_r = _applied_feedforward(header, rows)
-        # the learner keeps the opening frame; a closing event's y_r is mirrored on the wire
+        # the learner keeps the opening frame; a closing event's y_r is mirrored on the
+        # wire; a learner without a reference leaves the controller its own
         want_u = saved['u_pre']
         want_y = [-event * y for y in saved['y_r']]
-        if not u_pre or not y_r or \
+        if not u_pre or \
                 any(u != want_u[min(k, len(want_u) - 1)] for k, u in u_pre.items()) or \
-                any(y != want_y[min(j, len(want_y) - 1)] for j, y in y_r.items()):
+                (want_y and (not y_r or any(y != want_y[min(j, len(want_y) - 1)]
+                                            for j, y in y_r.items()))):
             problems.append('the resumed cycle did not apply the feedforward of the state file')
         if saved['cycle'] == 0:
             problems.append('nothing had been learned before the kill')

@@ -1,12 +1,14 @@
-"""``learning_cases [--out docs/cases]``: issue 4's three cases, both ILC settings.
+"""``learning_cases [--out docs/cases]``: the soft-landing cases, both ILC settings.
 
 Each case runs plant, controller and ILC supervisor through the wire in one
-process (lock-step, default plant, 100 cycles: the same figures as separate
-processes, since lock-step does not depend on the machine), once with
-``ilc_settings:=paper`` and once with ``best``.  Writes per case and setting
-a per-cycle table (``<case>_<settings>.md``) and a learning curve
-(``<case>_<settings>.png``), and ``README.md`` with the side-by-side table
-of the targets.  ``tests/test_learning_cases.py`` judges the same runs.
+process (lock-step: the same figures as separate processes, since lock-step
+does not depend on the machine), 200 cycles (100 learning iterations per
+direction), once with ``ilc_settings:=paper`` and once with ``best``.
+Writes per case and setting a per-cycle table (``<case>_<settings>.md``) and
+a learning curve (``<case>_<settings>.png``), and ``README.md`` with the
+side-by-side table of the targets.  ``tests/test_learning_cases.py`` judges
+the same configurations (through :func:`emv_bringup.run.run`, tested equal
+to the node graph's run event by event).
 """
 
 import argparse
@@ -20,36 +22,46 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from emv_bringup.plots import plot_learning_curve
+from emv_bringup.run import RunConfig, node_parameters
 from emv_controller.controller_node import ControllerNode
 from emv_ilc.ilc_supervisor_node import SupervisorNode
+from emv_plant import domains
 from emv_plant.plant_node import PlantNode
 
-__all__ = ['CASES', 'judge', 'learn', 'main']
+__all__ = ['CASES', 'config', 'judge', 'learn', 'main']
 
-CYCLES = 100
-#: case -> (what it is, plant / supervisor options)
+CYCLES = 200
+_RAMP = {'gas_force_step': 2.0}
+#: case -> (what it is, RunConfig options, target: (share soft, from iteration,
+#: no misses, travel limit or None, all soft from iteration 20 below v))
 CASES = {
-    'case1': ('no gas force, no sensor noise', {}),
-    'case2+': ('gas-force ramp 2 N / 10 cycles, opposing the opening',
-               {'gas_force_step': 2.0, 'gas_force_sign': 1.0}),
-    'case2-': ('gas-force ramp 2 N / 10 cycles, aiding the opening',
-               {'gas_force_step': 2.0, 'gas_force_sign': -1.0}),
-    'case3': ('seed 000 position-sensor noise', {'sensor_noise': True}),
+    'case1': ('no gas force, no sensor noise', {}, (1.0, 21, False, 4.5e-3, 0.05)),
+    'case2+': ('gas-force ramp 2 N / 10 openings to 20 N, opposing the opening',
+               dict(_RAMP, gas_force_sign=1.0), (0.9, 21, True, None, None)),
+    'case2-': ('gas-force ramp 2 N / 10 openings to 20 N, aiding the opening',
+               dict(_RAMP, gas_force_sign=-1.0), (0.9, 21, True, None, None)),
+    'case3': ('seed 000 sensor noise', {'noise': True}, (0.9, 21, False, None, None)),
+    'case4': ('seed 000 sensor noise and the gas-force ramp, opposing',
+              dict(_RAMP, gas_force_sign=1.0, noise=True), (0.8, 21, False, None, None)),
+    'case5': ('posflux on peterson2006 from a held seat', {
+        'controller': 'posflux', 'model': 'peterson2006'}, (0.9, 21, False, 4.5e-3, None)),
 }
 
 
-def learn(context, case, settings='best', controller='lqr', cycles=CYCLES):
-    """Run ``case`` through the three nodes in ``context``; the supervisor's results."""
-    opts = dict(CASES[case][1])
-    noise = opts.pop('sensor_noise', False)
+def config(case, settings='best', cycles=CYCLES):
+    """The :class:`~emv_bringup.run.RunConfig` of ``case``."""
+    return RunConfig(cycles=cycles, ilc_settings=settings, **CASES[case][1])
 
-    def p(d):
-        return [Parameter(k, value=v) for k, v in d.items()]
-    nodes = (PlantNode(context=context, parameter_overrides=p({'sensor_noise': noise})),
-             ControllerNode(context=context, parameter_overrides=p(
-                 {'controller': controller, 'wait_for_supervisor': True})),
-             SupervisorNode(context=context, parameter_overrides=p(
-                 dict(opts, controller=controller, cycles=cycles, ilc_settings=settings))))
+
+def learn(context, case, settings='best', cycles=CYCLES):
+    """Run ``case`` through the three nodes in ``context``; the supervisor's results."""
+    p = node_parameters(config(case, settings, cycles))
+
+    def over(node):
+        return [Parameter(k, value=v) for k, v in p[node].items()]
+    nodes = (PlantNode(context=context, parameter_overrides=over('plant_node')),
+             ControllerNode(context=context, parameter_overrides=over('controller_node')),
+             SupervisorNode(context=context, parameter_overrides=over('ilc_supervisor')))
     ex = SingleThreadedExecutor(context=context)
     for n in nodes:
         ex.add_node(n)
@@ -64,50 +76,59 @@ def learn(context, case, settings='best', controller='lqr', cycles=CYCLES):
     return sup.results
 
 
-def _soft(results, v_max, first=20):
-    later = results[first:]
-    return sum(r['contact_velocity'] is not None and abs(r['contact_velocity']) < v_max
-               for r in later) / max(len(later), 1)
+def _iterations(results, event, first):
+    """One direction's cycles from learning iteration ``first`` (counted from 1) to 100."""
+    return [r for r in results if r['event'] == event][first - 1:100]
+
+
+def _soft(r, v_max=0.1):
+    return r['landed'] and r['contact_velocity'] is not None and abs(r['contact_velocity']) < v_max
 
 
 def judge(case, results):
-    """``(met, text)``: issue 4's target for ``case`` against ``results``."""
-    misses = sum(not r['landed'] for r in results)
-    if case == 'case1':
-        ok = [r['contact_velocity'] is not None and abs(r['contact_velocity']) < 0.05
-              and r['travel_time'] is not None and r['travel_time'] <= 4.5e-3 for r in results]
-        first = next((c for c in range(20) if all(ok[c:])), None)
-        tail = [r for r in results[20:] if r['contact_velocity'] is not None]
-        worst = max((abs(r['contact_velocity']) for r in tail), default=float('nan'))
-        longest = max((r['travel_time'] for r in tail if r['travel_time']), default=float('nan'))
-        return first is not None, (
-            f'{"met from cycle " + str(first + 1) if first is not None else "not met"}; '
-            f'cycles 21-{len(results)}: max |V_c| {worst:.3f} m/s, max travel '
-            f'{longest * 1e3:.2f} ms, {misses} misses')
-    share = _soft(results, 0.1)
-    need_no_miss = case.startswith('case2')
-    met = share >= 0.9 and (misses == 0 or not need_no_miss)
-    return met, (f'{"met" if met else "not met"}: {share:.0%} of cycles 21-{len(results)} '
-                 f'below 0.1 m/s, {misses} misses')
+    """``(met, text)``: the issue's target for ``case`` against ``results``, each
+    direction on its own."""
+    share, first, no_miss, travel, v_all = CASES[case][2]
+    texts, met = [], True
+    for event in ('open', 'close'):
+        its = _iterations(results, event, first)
+        soft = [r for r in its if _soft(r) and (travel is None or (
+            r['travel_time'] is not None and r['travel_time'] <= travel))]
+        misses = [r for r in results if r['event'] == event and not r['landed']]
+        unrecovered = [r for r in misses if not r.get('recovered')]
+        ok = len(soft) >= share * len(its) and not (no_miss and misses) and not unrecovered
+        if v_all is not None:
+            ok = ok and all(_soft(r, v_all) for r in _iterations(results, event, 20))
+        vs = sorted(abs(r['contact_velocity']) for r in its if r['contact_velocity'] is not None)
+        median = vs[len(vs) // 2] if vs else float('nan')
+        texts.append(f"{event} {len(soft)}/{len(its)} soft{' on time' if travel else ''}, "
+                     f'median |V_c| {median:.3f} m/s, {len(misses)} misses '
+                     f'({len(misses) - len(unrecovered)} recovered)')
+        met = met and ok
+    return met, f"{'met' if met else 'not met'}: " + '; '.join(texts)
 
 
 def _row(r):
     v, tt = r['contact_velocity'], r['travel_time']
+    note = (r.get('ilc', {}).get('reason', '') or '') + (' recovered' if r.get('recovered') else '')
     return (f"| {r['cycle']} | {r['event']} | {'yes' if r['landed'] else 'MISS'} | "
             f"{'-' if v is None else f'{v:+.4f}'} | {'-' if tt is None else f'{tt * 1e3:.3f}'} | "
-            f"{r['gas_force_peak']:+.0f} | {r.get('ilc', {}).get('reason', '') or ''} |")
+            f"{r['gas_force_peak']:+.0f} | {note.strip()} |")
 
 
 def write_case(out, case, settings, results):
     """``<case>_<settings>.md`` (per-cycle table) and ``.png`` (learning curve)."""
     stem = out / f'{case}_{settings}'
     met, text = judge(case, results)
+    opts = CASES[case][1]
     lines = [f'# {case} ({CASES[case][0]}), ilc_settings:={settings}', '', text, '',
              '| cycle | event | landed | V_c (m/s) | travel (ms) | F_gas (N) | ILC note |',
              '| --- | --- | --- | --- | --- | --- | --- |'] + [_row(r) for r in results]
     stem.with_suffix('.md').write_text('\n'.join(lines) + '\n')
-    plot_learning_curve({'cycles': results, 'controller': f'lqr + ILC ({settings})',
-                         'model': f'hoffmann2003, {case}'}, stem.with_suffix('.png'))
+    plot_learning_curve({'cycles': results,
+                         'controller': f"{opts.get('controller', 'lqr')} + ILC ({settings})",
+                         'model': f"{opts.get('model', 'hoffmann2003')}, {case}"},
+                        stem.with_suffix('.png'))
     return met, text
 
 
@@ -120,26 +141,32 @@ def main(argv=None):
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    domain = int(os.environ.get('ROS_DOMAIN_ID', '0')) or 160
     summary = {}
     for case in a.cases:
         for settings in ('paper', 'best'):
+            domain = int(os.environ.get('ROS_DOMAIN_ID', '0')) or domains.claim()
             context = Context()
             rclpy.init(context=context, domain_id=domain)
             try:
                 results = learn(context, case, settings, cycles=a.cycles)
+            except ValueError as err:       # no design of this setting for the loop
+                results = None
+                summary[case, settings] = (False, f'no design: {err}')
             finally:
                 rclpy.try_shutdown(context=context)
-            summary[case, settings] = write_case(out, case, settings, results)
+            if results is not None:
+                summary[case, settings] = write_case(out, case, settings, results)
             print(f'{case} {settings}: {summary[case, settings][1]}', flush=True)
-    lines = ['| case | target | `ilc_settings:=paper` | `ilc_settings:=best` |',
+    lines = ['| case | what | `ilc_settings:=paper` | `ilc_settings:=best` |',
              '| --- | --- | --- | --- |']
     for case in a.cases:
         cells = [f'[{summary[case, s][1]}]({case}_{s}.md) ![]({case}_{s}.png)'
+                 if (out / f'{case}_{s}.md').exists() else summary[case, s][1]
                  for s in ('paper', 'best')]
         lines.append(f'| {case} | {CASES[case][0]} | ' + ' | '.join(cells) + ' |')
-    (out / 'README.md').write_text('# Learning cases (issue 4), lqr + ILC on hoffmann2003, '
-                                   f'{a.cycles} cycles\n\n' + '\n'.join(lines) + '\n')
+    (out / 'README.md').write_text('# Learning cases, through the node graph, '
+                                   f'{a.cycles} cycles ({a.cycles // 2} iterations per '
+                                   'direction)\n\n' + '\n'.join(lines) + '\n')
     print('\n'.join(lines))
     return 0
 

@@ -68,13 +68,16 @@ def publish_bag(bag, rate=1.0, topics=None, wait=5.0):
 
 def offline_ilc(bag, controller, model, settings='best', learn='both', supply=0.0):
     """Rows ``(cycle, event, recorded u_pre[0], offline u_pre[0], offline y_r[0])``."""
+    from emv_bringup.run import RunConfig, node_parameters
     from emv_ilc.learners import make_learners
     from emv_plant.models import MODELS
     run = load(bag)
     supply = supply or MODELS[model].default_supply
-    learners = make_learners({'model': model, 'controller': controller,
-                              'sample_time': run.sample_time, 'learn': learn,
-                              'ilc_settings': settings}, supply)
+    # the supervisor's parameters as the bench had them (its defaults, the model's file)
+    params = node_parameters(RunConfig(controller=controller, model=model, ilc_settings=settings,
+                                       supervisor={'learn': learn,
+                                                   'sample_time': run.sample_time}))
+    learners = make_learners(params['ilc_supervisor'], supply)
     summary = summarise(run)
     live = {(int(h[0]), int(h[1])): u_pre for h, u_pre, _ in run.feedforwards}
     rows = []

@@ -108,7 +108,8 @@ def run(config, on_cycle=None):
     plant = Plant(pp)
     supply = pc['supply_voltage'] or plant.model.default_supply
     # the controller designs on the nominal model, never on the plant's instance
-    core = make_controller(pc['controller'], make_model(pc['model']), pc['sample_time'], supply)
+    core = make_controller(pc['controller'], make_model(pc['model']), pc['sample_time'], supply,
+                           pc['estimator'])
     runner = ValveEventRunner(core, _seat(pc['initial_state']), pc['max_event_samples'],
                               pc['post_landing_samples'])
     learners = {}
@@ -118,7 +119,8 @@ def run(config, on_cycle=None):
     sup = Supervisor(ps['cycles'], -_seat(ps['initial_state']),
                      round(ps['dwell'] / ps['sample_time']), ps['sample_time'],
                      ps['supply_voltage'] or plant.model.default_supply, learners,
-                     ps['gas_force_step'], ps['gas_force_every'], ps['gas_force_sign'])
+                     ps['gas_force_step'], ps['gas_force_every'], ps['gas_force_sign'],
+                     ps['gas_force_max'])
     sim = plant.sim
     truth = deque([(sim.t, float(sim.seat))], maxlen=200000)
     contacts = deque(maxlen=1000)

@@ -18,8 +18,8 @@ from collections import namedtuple
 import numpy as np
 from scipy.optimize import brentq
 
-__all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample', 'float_rows',
-           'hold_voltage', 'landed', 'seat_of']
+__all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
+           'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed', 'seat_of']
 
 #: one sensor sample: k = samples since release, t = plant time (s);
 #: phi_l / phi_u may be NaN where the bench has no flux sensor
@@ -31,8 +31,9 @@ Sample = namedtuple('Sample', 'k t y i_l i_u phi_l phi_u')
 #: (the last value holds beyond the list; empty = the controller's own)
 Feedforward = namedtuple('Feedforward', 'u_pre y_r')
 
-#: phases of a valve event, in order
-PHASES = ('release', 'preset', 'feedback', 'landed')
+#: phases of a valve event, in order; ``recover``: a miss being caught on a seat
+#: (emv_controller.recovery), not a phase of a controller core
+PHASES = ('release', 'preset', 'feedback', 'landed', 'recover')
 
 # seed 000 Sec. IV: contact when Y - (Y_l + h) < 1e-5 m
 LANDED_GAP = 1.0e-5
@@ -55,6 +56,23 @@ def seat_of(y, y_seat, tolerance=2.0e-4):
     """+1 / -1 when position ``y`` is within ``tolerance`` (m) of the upper / lower
     seat, 0 in between (a restarted node's guess of where the armature sits)."""
     return 1 if y > y_seat - tolerance else -1 if y < tolerance - y_seat else 0
+
+
+def demagnetising_voltage(model, i, gap, sample_time, supply):
+    """Voltage that empties a coil carrying current ``i`` at ``gap`` (m): dead-beat
+    to zero current (its flux gone within one sample, limited to minus the
+    supply), then 0.
+
+    Fast demagnetisation through the H-bridge instead of letting a holding
+    flux decay with the coil's L/R; aiming at zero rather than driving the
+    full supply until the current is gone keeps it from overshooting into an
+    attracting negative current within a sample (seen on chung2007).
+    """
+    if i <= RELEASE_CURRENT:
+        return 0.0
+    lam = model.flux_from_current(i, max(gap, 0.0))
+    u = -lam / sample_time + 0.5 * model.coil_resistance() * i
+    return max(-supply, min(0.0, u))
 
 
 def hold_voltage(model, margin=1.5):
@@ -112,21 +130,10 @@ class EventController:
         raise NotImplementedError
 
     def release_voltage(self, s):
-        """Voltage on the releasing (upper) coil for sample ``s``: dead-beat to
-        zero current (the flux it carries gone within one sample, limited to
-        minus the supply), then 0.
-
-        Fast demagnetisation through the H-bridge instead of letting a holding
-        flux decay with the coil's L/R; aiming at zero rather than driving the
-        full supply until the current is gone keeps it from overshooting into
-        an attracting negative current within a sample (seen on chung2007).
-        """
-        if s.i_u <= RELEASE_CURRENT:
-            return 0.0
-        gap = max(self.model.y_seat - s.y, 0.0)
-        lam = self.model.flux_from_current(s.i_u, gap)
-        u = -lam / self.sample_time + 0.5 * self.model.coil_resistance() * s.i_u
-        return max(-self.supply, min(0.0, u))
+        """Voltage on the releasing (upper) coil for sample ``s``
+        (:func:`demagnetising_voltage`)."""
+        return demagnetising_voltage(self.model, s.i_u, self.model.y_seat - s.y,
+                                     self.sample_time, self.supply)
 
     def clip(self, u):
         """``u`` limited to plus/minus the supply (NaN never leaves a core)."""

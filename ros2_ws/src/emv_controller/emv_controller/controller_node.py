@@ -18,7 +18,8 @@ from collections import Counter
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from emv_controller.registry import CONTROLLERS, make_controller
+from emv_controller.estimators import ESTIMATORS
+from emv_controller.registry import AUTO, CONTROLLERS, ESTIMATING, OWN_OBSERVER, make_controller
 from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
@@ -36,6 +37,11 @@ PARAMETERS = (
          'inner-loop controller (paper)'),
     Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'actuator model the controller designs itself for'),
+    Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
+         one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
+         f"state estimate of the inner loop: {OWN_OBSERVER} = the controller's paper's own "
+         f"observer; ekf / kalman fuse position, currents and flux ({', '.join(ESTIMATING)}); "
+         f"{AUTO} = ekf where the controller takes it, its own observer elsewhere"),
     Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
          'sample period (must match the plant)'),
     Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
@@ -78,7 +84,8 @@ class ControllerNode(Node):
         supply = p['supply_voltage'] or model.default_supply
         self.params = dict(p, supply_voltage=supply)
         t0 = time.monotonic()
-        core = make_controller(p['controller'], model, p['sample_time'], supply)
+        core = make_controller(p['controller'], model, p['sample_time'], supply,
+                               p['estimator'])
         design_time = time.monotonic() - t0
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
                                        p['max_event_samples'], p['post_landing_samples'])
@@ -237,10 +244,15 @@ class ControllerNode(Node):
         except FieldError as err:
             return self._reject(err.cause, err)
         # the seat is checked when the event starts: a plant restart may change it
-        if self.runner.busy or self._pending is not None or event not in (-1.0, 1.0):
+        if self.runner.busy or event not in (-1.0, 1.0):
             return self._reject('wrong_state', f'valve command {event} for cycle {cycle} while '
-                                f"{'in an event' if self.runner.busy else 'pending/holding'}"
+                                f"{'in an event' if self.runner.busy else 'holding'}"
                                 f' (seat {self.runner.seat})')
+        if self._pending is not None and self._pending[0] != int(cycle):
+            # the supervisor moved on (it skipped that cycle: the plant restarted
+            # before the release, its command is for the old plant's samples)
+            self.get_logger().warning(f'valve command for cycle {self._pending[0]} superseded '
+                                      f'by cycle {int(cycle)} before it started')
         self._pending = (int(cycle), int(event), int(n_start))
         if self._withheld is not None:
             msg, self._withheld = self._withheld, None

@@ -47,8 +47,12 @@ from emv_controller.estimation import (DEFAULT_PROCESS, FLUX_FLOOR, Estimate, ch
                                        position_sigma, predict_covariance, scalar_update,
                                        sensor_noise)
 
-__all__ = ['ExtendedKalman']
+__all__ = ['ExtendedKalman', 'UNSEAT']
 
+#: standard deviations of a reading beyond which a seated estimate leaves its seat
+UNSEAT = 5.0
+# velocity standard deviation (m/s) of an estimate that has just left a seat
+_UNSEATED_V = 0.1
 # forward-difference steps: position (m), velocity (m/s), coil state (relative
 # to max(abs(state), the coil state of 1 A at the seat))
 _DY, _DV, _DC = 1.0e-9, 1.0e-4, 1.0e-7
@@ -156,6 +160,8 @@ class ExtendedKalman:
         readings = [(sample.i_l, 0, r_i), (sample.i_u, 1, r_i)]
         if noise.use_flux:
             readings += [(sample.phi_l, 2, r_f), (sample.phi_u, 3, r_f)]
+        if self.seat and self._left_seat(sample, out0):
+            x, p = self._x, self._p
         x0 = x
         if not self.seat and math.isfinite(sample.y):
             sig = position_sigma(noise, x[0], self.y_seat)
@@ -308,6 +314,30 @@ class ExtendedKalman:
                 return self._seated_sample(hit, free, seated, rest, 1)
             s = s1
         return s
+
+    def _left_seat(self, sample, out0):
+        """A seated estimate whose readings say the gap has opened leaves the seat.
+
+        On the seat the filter trusts the model's hold; if the real armature
+        was pulled off (a touch with too little flux), the seated estimate
+        would never follow it.  The held coil's current tells at once: at a
+        known flux the current grows with the gap (hoffmann2003: about 1.9 A
+        per mm at the contact flux), so a current :data:`UNSEAT` standard
+        deviations above the seated prediction, or a position that many off
+        the seat, releases the estimate (position and velocity uncertain
+        again) before the correction.
+        """
+        k = 0 if self.seat < 0 else 1
+        i = (sample.i_l, sample.i_u)[k]
+        noise = self.noise
+        off_current = math.isfinite(i) and i - out0[k] > UNSEAT * noise.current
+        sig = position_sigma(noise, self._x[0], self.y_seat)
+        off_position = math.isfinite(sample.y) and abs(sample.y - self._x[0]) > UNSEAT * sig
+        if not (off_current or off_position):
+            return False
+        self.seat = 0
+        self._p[0][0], self._p[1][1] = sig * sig, _UNSEATED_V ** 2
+        return True
 
     def _pin(self):
         """On a seat: position and velocity exactly known, uncorrelated."""

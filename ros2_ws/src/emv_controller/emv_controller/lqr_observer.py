@@ -13,6 +13,12 @@ filtered position reaches ``Y_fb = -3.70 mm``; then the observer-based
 feedback tracks the reference ``y_r`` (the ILC's, else the desired
 trajectory of Eq. (9) from the estimated ``Y_fb``, ``V_fb``).  The observer is
 connected at all times, driven by the voltage actually applied.
+
+``estimator``: the paper's position-only observer (``luenberger``), or one
+of :mod:`emv_controller.estimators` (``ekf``, ``kalman``), which fuse
+position, currents, voltages and flux; the LQR gain then acts on its
+estimate (certainty equivalence) and the closed loop is the ZOH plant under
+state feedback.
 """
 
 import math
@@ -21,13 +27,28 @@ import control
 import numpy as np
 
 from emv_controller.base import EventController, float_rows, hold_voltage
+from emv_controller.estimators import ESTIMATORS, make_estimator
 from emv_controller.linearise import linearise_at_contact
 
 __all__ = ['LQRObserverController', 'desired_trajectory']
 
+#: options of an ``ekf`` / ``kalman`` estimate for landing: no augmented force
+#: state.  Its random walk (for an unknown gas force) carries the sensor noise
+#: into the velocity estimate and so into the feedback voltage: measured on
+#: hoffmann2003 under seed 000's noise, 30 seeds at a constant preset near the
+#: boundary, the impact velocity scatters by 0.022 m/s with it and 0.001 m/s
+#: without (and 13-30 % of those events landed late with it, none without).
+LANDING_ESTIMATOR = {'augment': ()}
 # samples the estimate must stay within 10 um of the seat to count as landed
 _LANDED_SAMPLES = 3
 _LANDED_GAP = 1.0e-5
+# an estimate this close to the seat (m) and this slow (m/s) for this many
+# samples hovers: the linear loop holds it off the seat against a force it does
+# not model (seen: -4 N of gas force on a valve that touched its seat and left)
+_HOVER_GAP, _HOVER_SPEED, _HOVER_SAMPLES = 0.15e-3, 0.05, 10
+# coil current, in seat-equilibrium currents, from which a landed armature is held
+# open loop (the hold voltage's steady state is 1.22 of it on hoffmann2003)
+_HOLD_MARGIN = 1.1
 # samples after the planned landing at which the event counts as landed anyway
 _LANDED_MARGIN = 10
 
@@ -75,6 +96,9 @@ class LQRObserverController(EventController):
         event is lost; from a held seat on peterson2006 the armature turned
         2 um short of -3.70 mm and swung on for ever).  Eq. (9) then steps
         the reference to the seat (``V_fb >= 0``).
+    estimator : str
+        ``'luenberger'`` (seed 000's position-only observer) or a name of
+        :data:`emv_controller.estimators.ESTIMATORS`.
     """
 
     name = 'lqr'
@@ -82,8 +106,15 @@ class LQRObserverController(EventController):
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
                  observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5,
-                 turn_switch=True):
+                 turn_switch=True, estimator='luenberger', estimator_options=None):
         super().__init__(model, sample_time, supply_voltage)
+        estimator_options = dict(LANDING_ESTIMATOR if estimator_options is None
+                                 else estimator_options)
+        if estimator != 'luenberger' and estimator not in ESTIMATORS:
+            raise ValueError(f"unknown estimator '{estimator}'; allowed: luenberger, "
+                             f"{', '.join(sorted(ESTIMATORS))}")
+        self.estimator = None if estimator == 'luenberger' else make_estimator(
+            estimator, model, sample_time, **estimator_options)
         lin = linearise_at_contact(model)
         self.lin = lin
         self.y_switch = -model.y_seat + 0.3e-3 if y_fb is None else float(y_fb)
@@ -126,7 +157,10 @@ class LQRObserverController(EventController):
         # the armature rests on the upper seat, the lower coil is unenergised
         x0 = (self.model.y_seat - self.lin.y0, 0.0, -self.lin.c0)
         self._z = self._state_from_estimate(x0)
+        if self.estimator is not None:    # held by the upper coil, as between events
+            self.estimator.reset(self.model.seated_state(1, self.u_hold))
         self._near = 0
+        self._hover = 0
         self._holding = False
         self._planned_landing = 0
         self.signals = {}
@@ -152,14 +186,48 @@ class LQRObserverController(EventController):
         return desired_trajectory(self.y_fb, self.v_fb, self.model.y_seat,
                                   j * self.sample_time, self.beyond)
 
+    def _seated(self):
+        """True when an estimator's estimate rests on the lower seat (never for
+        the paper's observer, whose estimate only approaches it)."""
+        return self.estimator is not None and self.estimator.seat < 0
+
+    def _observe(self, s):
+        """State estimate (deviations from the contact point) before this
+        sample's voltage is chosen."""
+        if self.estimator is not None:
+            e = self.estimator.correct(s)
+            return [e.y - self.lin.y0, e.v, e.c_l - self.lin.c0]
+        z, dd, y_dev = self._z, self._dd, s.y - self.lin.y0
+        self._cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
+        return [self._cz[i] + dd[i][1] * y_dev for i in range(3)]
+
+    def _feedback(self, y_r, x_hat, s):
+        """LQR voltage deviation for the reference ``y_r`` (m)."""
+        r = self.N * (y_r - self.lin.y0)
+        if self.estimator is not None:
+            return r - sum(k * x for k, x in zip(self._k, x_hat))
+        # Tustin feedthrough: u = c - K (Cd z + Dd_u u + Dd_y y), solved for u
+        c = r - sum(self._kc[j] * self._z[j] for j in range(3)) \
+            - self._kdy * (s.y - self.lin.y0)
+        return c / (1.0 + self._kdu)
+
+    def _advance(self, x_hat, u_l, u_u, s):
+        """Feed the applied voltages to the observer; the estimate after them."""
+        u_dev = u_l - self.u_eq
+        if self.estimator is not None:
+            self.estimator.predict(u_l, u_u)
+            return x_hat
+        z, dd, y_dev = self._z, self._dd, s.y - self.lin.y0
+        x_hat = [self._cz[i] + dd[i][0] * u_dev + dd[i][1] * y_dev for i in range(3)]
+        self._z = tuple(sum(self._ad[i][j] * z[j] for j in range(3))
+                        + self._bd[i][0] * u_dev + self._bd[i][1] * y_dev for i in range(3))
+        return x_hat
+
     def update(self, s):
         """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
-        z, dd = self._z, self._dd
-        y_dev = s.y - self.lin.y0
-        cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
+        x_hat = self._observe(s)
         if self.phase in ('release', 'preset'):
             self.phase = 'preset'
-            x_hat = [cz[i] + dd[i][1] * y_dev for i in range(3)]
             y_hat = x_hat[0] + self.lin.y0
             if y_hat <= self.y_switch or (self.turn_switch and y_hat < 0.0 and x_hat[1] >= 0.0):
                 self.phase = 'feedback'
@@ -170,34 +238,45 @@ class LQRObserverController(EventController):
         if self.phase == 'landed' and not self._holding:
             # keep the feedback on until the coil carries the seat-equilibrium
             # current: an open-loop hold voltage with the flux still short lets
-            # the spring pull the armature off again
-            self._holding = s.i_l >= self.i_eq
-        if self.phase == 'feedback' or (self.phase == 'landed' and not self._holding):
+            # the spring pull the armature off again; with a margin, as the
+            # seat-equilibrium current itself leaves a touch at the noise's mercy
+            self._holding = s.i_l >= _HOLD_MARGIN * self.i_eq
+        if self.phase == 'feedback' and self._hover >= _HOVER_SAMPLES:
+            # it hovers short of the seat (a force the linear loop does not know,
+            # such as a gas force on a valve that touched and left): pull it in
+            u_l = self.supply
+        elif self.phase == 'feedback':
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            # landed by the estimate: press on past the seat until the current holds
-            y_r = self._reference(j) if self.phase == 'feedback' else \
-                -self.model.y_seat - self.beyond
-            c = self.N * (y_r - self.lin.y0) - sum(self._kc[j2] * z[j2] for j2 in range(3)) \
-                - self._kdy * y_dev
-            u_dev = c / (1.0 + self._kdu)
-            u_l = self.clip(self.u_eq + u_dev)
+            y_r = self._reference(j)
+            u_l = self.clip(self.u_eq + self._feedback(y_r, x_hat, s))
+        elif self.phase == 'landed' and not self._holding and self._seated():
+            # on the seat by the estimator, the flux still short of holding it:
+            # the full supply raises it fastest (a touch at the seat-equilibrium
+            # flux is pulled off by the spring within a sample or two)
+            u_l = self.supply
+        elif self.phase == 'landed' and not self._holding:
+            # landed by the plan only (a noisy estimate): press on past the seat
+            j = s.k - self.switch_index
+            y_d = self.y_desired(j)
+            u_l = self.clip(self.u_eq + self._feedback(-self.model.y_seat - self.beyond, x_hat, s))
         elif self.phase == 'landed':
             u_l = self.u_hold
         else:
             u_l = self.clip(self._preset(s.k))
-        u_dev = u_l - self.u_eq
-        x_hat = [cz[i] + dd[i][0] * u_dev + dd[i][1] * y_dev for i in range(3)]
-        w = (u_dev, y_dev)
-        self._z = tuple(sum(self._ad[i][j] * z[j] for j in range(3))
-                        + self._bd[i][0] * w[0] + self._bd[i][1] * w[1] for i in range(3))
+        u_u = self.release_voltage(s)
+        x_hat = self._advance(x_hat, u_l, u_u, s)
         y_hat = x_hat[0] + self.lin.y0
         gap = y_hat + self.model.y_seat
         if self.phase == 'feedback':
             self._near = self._near + 1 if gap < _LANDED_GAP else 0
-            # with a noisy sensor the estimate never rests within 10 um: then the
-            # plan's own landing time (plus a margin) says landed
-            planned = y_d <= -self.model.y_seat and \
+            hovering = self.estimator is not None and gap < _HOVER_GAP and \
+                abs(x_hat[1]) < _HOVER_SPEED
+            self._hover = self._hover + 1 if hovering else 0
+            # with a noisy sensor the observer's estimate never rests within 10 um:
+            # then the plan's own landing time (plus a margin) says landed (an
+            # estimator's estimate rests on the seat)
+            planned = self.estimator is None and y_d <= -self.model.y_seat and \
                 s.k - self.switch_index >= self._planned_landing + _LANDED_MARGIN
             if self._near >= _LANDED_SAMPLES or planned:
                 self.phase = 'landed'
@@ -208,7 +287,7 @@ class LQRObserverController(EventController):
             self.phase, self._holding, self._near = 'feedback', False, 0
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
                         'y_d': y_d, 'y_r': y_r}
-        return u_l, self.release_voltage(s)
+        return u_l, u_u
 
     def closed_loop(self):
         """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).
@@ -217,10 +296,14 @@ class LQRObserverController(EventController):
         the controller the Tustin observer with the LQR gain; assembled by hand
         because the Tustin feedthrough closes an algebraic loop through ``u``
         that python-control's ``feedback`` would need as a separate system.
+        With an ``estimator`` the loop is the ZOH plant under the LQR state
+        feedback (the estimate taken as exact: certainty equivalence).
         """
         lin, ts = self.lin, self.sample_time
         plant = control.sample_system(control.ss(lin.A, lin.B, lin.C, 0), ts, method='zoh')
         ap, bp, cp = plant.A, plant.B, plant.C
+        if self.estimator is not None:
+            return control.ss(ap - bp @ self.K, bp * self.N, cp, 0, ts)
         ad, bd, cd, dd = (np.asarray(m) for m in (self.observer.A, self.observer.B,
                                                   self.observer.C, self.observer.D))
         k = self.K

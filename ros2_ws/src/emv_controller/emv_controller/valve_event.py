@@ -5,13 +5,19 @@ landed -> hold on the new seat.  While holding, the coil of the occupied
 seat gets the model's hold voltage and the other none.  An event runs its
 core (mirrored for closing) on wire samples and records every sample; it
 ends ``post_samples`` after the core reports ``landed``, or as a miss after
-``max_samples``.  Feedforward is kept per direction and taken at the start
-of the next event of that direction, never inside one.
+``max_samples``, or as soon as the armature turns away from its target (it
+fell short, or hit and bounced off).  A miss that leaves the armature off
+the target seat is caught on a seat within the same event (phase
+``recover``, :class:`emv_controller.recovery.Recovery`), so the next event
+starts from a seat; an event commanded while the seat is unknown catches
+the armature first.  Feedforward is kept per direction and taken at the start of the next
+event of that direction, never inside one.
 """
 
 import math
 
 from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage, seat_of
+from emv_controller.recovery import Recovery
 
 __all__ = ['EventRecord', 'ValveEventRunner', 'WrongState']
 
@@ -32,11 +38,16 @@ class EventRecord:
         self.switch_index = -1
         self.y_fb = self.v_fb = math.nan
         self.landed = False
+        #: k at which a miss started to be caught (-1: no recovery)
+        self.recover_index = -1
+        #: seat the event ended on (+1 / -1; 0: unknown, nothing held)
+        self.seat = 0
         self.rows = []
 
     def header(self):
         return (float(self.cycle), float(self.event), float(self.n_release),
-                float(self.switch_index), self.y_fb, self.v_fb, float(self.landed))
+                float(self.switch_index), self.y_fb, self.v_fb, float(self.landed),
+                float(self.recover_index), float(self.seat))
 
 
 class ValveEventRunner:
@@ -50,14 +61,22 @@ class ValveEventRunner:
         +1 (upper, closed) or -1 (lower, open); 0 after a miss (seat unknown).
     max_samples, post_samples : int
         Event length limit (a miss beyond it) and samples recorded after landing.
+    recovery_samples : int
+        Longest catch of a missed armature (samples; 0: no recovery, the
+        armature is left where the miss left it).
     """
 
-    def __init__(self, core, initial_seat=1, max_samples=200, post_samples=20):
+    def __init__(self, core, initial_seat=1, max_samples=200, post_samples=20,
+                 recovery_samples=600):
         self.core = core
         self.seat = initial_seat
         self.max_samples = int(max_samples)
         self.post_samples = int(post_samples)
+        self.recovery_samples = int(recovery_samples)
         self.u_hold = hold_voltage(core.model)
+        self.recovery = Recovery(core.model, core.sample_time, core.supply, self.u_hold)
+        #: events whose miss was caught on a seat
+        self.recoveries = 0
         self.feedforward = {OPEN: None, CLOSE: None}
         self.record = None
         #: the direction of the last event (the next alternating one is its opposite)
@@ -91,6 +110,9 @@ class ValveEventRunner:
         self.record = EventRecord(cycle, event, n)
         self.last_event = event
         self._landed_at = None
+        self._follow = True           # (re)start the tracker on the first sample
+        if not self.seat and self.recovery_samples:
+            self.record.recover_index = 0     # armature off its seats: catch it first
 
     def safe_voltages(self):
         """Hold voltage on the occupied seat's coil, none on the other."""
@@ -120,6 +142,12 @@ class ValveEventRunner:
             return self.safe_voltages(), None
         rec = self.record
         k = n - rec.n_release
+        if self._follow:
+            self.recovery.follow(y, rec.event)
+            self._follow = False
+        if rec.recover_index >= 0:
+            return self._recover(k, n, t, y, i_l, i_u, phi_l, phi_u)
+        self.recovery.observe(y)
         u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
         core = self.core
         sig = core.signals
@@ -131,15 +159,36 @@ class ValveEventRunner:
             self._landed_at = None          # (again) in flight
         elif self._landed_at is None:
             self._landed_at = k
-        done_landed = self._landed_at is not None and k - self._landed_at >= self.post_samples
-        if done_landed or k + 1 >= self.max_samples:
-            # a miss still holds the target seat: the armature most likely got there
-            return (u_l, u_u), self._finish(self._landed_at is not None, rec.event)
+        if self._landed_at is not None and k - self._landed_at >= self.post_samples:
+            return (u_l, u_u), self._finish(True, rec.event)
+        lost = self._landed_at is None and self.recovery.lost()
+        if lost or k + 1 >= self.max_samples:
+            if not lost and (seat_of(y, core.model.y_seat) == rec.event
+                             or not self.recovery_samples):
+                return (u_l, u_u), self._finish(False, rec.event)   # missed, but it is there
+            if self.recovery_samples:
+                rec.recover_index = k + 1
+            else:
+                return (u_l, u_u), self._finish(False, 0)           # left in mid-stroke
+        return (u_l, u_u), None
+
+    def _recover(self, k, n, t, y, i_l, i_u, phi_l, phi_u):
+        """One sample of catching a missed armature (phase ``recover``)."""
+        rec, rc = self.record, self.recovery
+        u_l, u_u = rc.step(y, i_l, i_u)
+        rec.rows.append([k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u,
+                         float(PHASES.index('recover')), rc.y_hat, rc.v_hat, math.nan, math.nan])
+        if rc.seat:
+            self.recoveries += 1
+            return (u_l, u_u), self._finish(False, rc.seat)
+        if k - rec.recover_index + 1 >= self.recovery_samples:
+            return (0.0, 0.0), self._finish(False, 0)         # not caught: nothing held
         return (u_l, u_u), None
 
     def _finish(self, landed, seat):
         rec, core = self.record, self.core
         rec.landed = landed
+        rec.seat = seat
         if core.switch_index is not None:
             rec.switch_index = core.switch_index
             rec.y_fb = -rec.event * core.y_fb

@@ -24,7 +24,9 @@ from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
 from emv_controller.base import seat_of
-from emv_controller.registry import CONTROLLERS
+from emv_controller.estimators import ESTIMATORS
+from emv_controller.registry import AUTO, CONTROLLERS, OWN_OBSERVER
+from emv_ilc.learners import SETTINGS
 from emv_ilc.metrics import METRIC_FIELDS, measured_impact
 from emv_ilc.supervisor import Supervisor
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
@@ -46,21 +48,35 @@ PARAMETERS = (
     Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
          'seat the valve starts on (the first event leaves it)'),
     Spec('ilc', True, 'true | false', one_of(True, False), 'learn the feedforward'),
-    Spec('ilc_settings', 'best', 'best | paper', one_of('best', 'paper'),
-         'paper: seed 000 Sec. VI as printed; best: simulated p_phi and a cubic landing plan'),
+    Spec('ilc_settings', 'best', ' | '.join(SETTINGS), one_of(*SETTINGS),
+         'best: the preset level from each outcome (emv_ilc.energy); paper: seed 000 Sec. VI '
+         'as printed; svd: seed 000 with a simulated p_phi and a cubic landing plan'),
+    Spec('v_target', 0.03, '(0, 1] m/s', finite(0.0, 1.0, lo_open=True),
+         'best: the impact velocity the energy loop lands at'),
+    Spec('travel_limit', 4.5e-3, '(0, 0.02] s', finite(0.0, 0.02, lo_open=True),
+         'best: the travel an on-time landing of the design model takes at most (it '
+         'calibrates the energy loop)'),
+    Spec('late_slack', 3.0e-4, '[0, 0.01] s', finite(0.0, 0.01),
+         'best: a landing this much slower than the calibrated one is late (too little '
+         'energy: the armature stalled near the seat and was pulled in)'),
     Spec('learn', 'both', 'both | open | close', one_of('both', 'open', 'close'),
          'directions that learn (the other keeps the controller\'s own feedforward)'),
     Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
          'the inner loop the learner is designed for (as the controller node)'),
     Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'model the learner is designed on (as the controller node)'),
+    Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
+         one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
+         "the inner loop's state estimate (as the controller node)"),
     Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True), 'sample period'),
     Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
          finite(0.0, 1000.0), 'no feedforward beyond this is released'),
     Spec('gas_force_step', 0.0, '[0, 100] N', finite(0.0, 100.0),
-         'gas-force peak increment every gas_force_every cycles (seed 000: 2 N)'),
+         'gas-force peak increment every gas_force_every openings (seed 000: 2 N)'),
     Spec('gas_force_every', 10, 'integer >= 1', lambda x: type(x) is int and x >= 1,
-         'cycles between gas-force steps'),
+         'openings between gas-force steps'),
+    Spec('gas_force_max', 20.0, '[0, 2000] N', finite(0.0, 2000.0),
+         'the gas-force peak stops growing here (seed 000: 20 N at the 100th opening)'),
     Spec('gas_force_sign', 1.0, '+1 (opposes opening) | -1', one_of(1.0, -1.0),
          'sign of the gas force'),
     Spec('plant_node', 'plant_node', 'node name', lambda x: isinstance(x, str) and bool(x),
@@ -118,7 +134,7 @@ class SupervisorNode(Node):
         first = -1 if p['initial_state'] == 'closed' else 1
         self.sup = Supervisor(p['cycles'], first, round(p['dwell'] / p['sample_time']),
                               p['sample_time'], supply, learners or {}, p['gas_force_step'],
-                              p['gas_force_every'], p['gas_force_sign'])
+                              p['gas_force_every'], p['gas_force_sign'], p['gas_force_max'])
         if p['state_file'] and Path(p['state_file']).exists():
             self._resume(p['state_file'])
         self.contacts = deque(maxlen=1000)
@@ -157,7 +173,7 @@ class SupervisorNode(Node):
         self.get_logger().info(f"{p['cycles']} cycles (numbered from 0), ILC "
                                f"{'on' if learners else 'off'} ({p['controller']} on "
                                f"{p['model']}), gas step {p['gas_force_step']} N / "
-                               f"{p['gas_force_every']} cycles")
+                               f"{p['gas_force_every']} openings up to {p['gas_force_max']} N")
         announce_ready(self, cycles=p['cycles'], ilc=bool(learners),
                        controller=p['controller'], model=p['model'])
 
@@ -293,6 +309,7 @@ class SupervisorNode(Node):
             self._started = self._ready()
             if not self._started:
                 return
+        self._check_seat()
         gas = sup.gas_force_peak()
         if gas != self._gas_applied and self.params['gas_force_step']:
             self._gas_future = self._plant_params.set_parameters(
@@ -361,16 +378,21 @@ class SupervisorNode(Node):
         self._gas_applied = gas
         self.get_logger().info(f'gas_force_peak = {gas:+.1f} N from cycle {self.sup.cycle}')
 
-    def _command(self):
+    def _check_seat(self):
+        """The next event leaves the seat the valve is on."""
         sup = self.sup
-        event = sup.next_event
-        if self.truth and self.truth[-1][1] == event:
+        if self.truth and self.truth[-1][1] == sup.next_event:
             # the valve moved without us (resumed after the controller finished the
-            # cycle in flight) or not at all (a lost command): the other way, then
-            event = sup.next_event = -event
+            # cycle in flight, or a miss caught on the seat it left) or not at all
+            # (a lost command): the other way, then
+            event = sup.next_event = -sup.next_event
             self.get_logger().warning(f'cycle {sup.cycle}: the valve is already '
                                       f"{'closed' if event < 0 else 'open'}; it "
                                       f"{'opens' if event < 0 else 'closes'} instead")
+
+    def _command(self):
+        sup = self.sup
+        event = sup.next_event
         try:
             ff = sup.feedforward(event)
         except ValueError as err:

@@ -5,14 +5,19 @@ Bridges the supervisor (event records in wire coordinates) and
 closing event is mirrored (y -> -y) on the way in and its reference on the
 way out, exactly as :class:`emv_controller.base.Mirrored` does for the cores.
 
-Two settings:
+Settings:
 
 * ``paper``: seed 000 Sec. VI as printed: Eq. (9) desired trajectory, the
   linear flux response p_phi, T_r = (L_f + dL_f / 2) / R (hoffmann models).
-* ``best`` (default): p_phi "determined by simulation" (Eq. (21)) at the
-  first cycle's operating point on the nonlinear model, and a cubic landing
-  plan at -0.03 m/s (:class:`emv_ilc.learning.HermitePlanner`) instead of
-  Eq. (9), which from Y_fb = -3.70 mm cannot land in 4 ms below 0.057 m/s.
+* ``best`` (default): the event's energy (the preset level) from each
+  outcome, :class:`EnergyLearner` (:mod:`emv_ilc.energy`): the fractured
+  region near soft landing is bracketed, a late landing or a miss is
+  learned from, and under noise the correction averages.
+* ``svd``: seed 000's SVD learning with p_phi "determined by simulation"
+  (Eq. (21)) at the first cycle's operating point on the nonlinear model, and
+  a cubic landing plan at -0.03 m/s (:class:`emv_ilc.learning.HermitePlanner`)
+  instead of Eq. (9), which from Y_fb = -3.70 mm cannot land in 4 ms below
+  0.057 m/s.
 """
 
 import copy
@@ -21,15 +26,19 @@ import math
 from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
+from emv_ilc.energy import EnergyLoop, calibrate, outcome
 from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner
 from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_constant,
                             simulated_flux_response)
 from emv_plant.contract import EVENT_RECORD
 from emv_plant.models import make_model
 
-__all__ = ['DirectionLearner', 'SETTINGS', 'make_learners']
+__all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners']
 
-SETTINGS = ('best', 'paper')
+SETTINGS = ('best', 'paper', 'svd')
+# events simulated to calibrate the energy loop: length (a miss's, 20 ms) and
+# noisy events for the scatter near the boundary
+CALIBRATION_SAMPLES, CALIBRATION_SEEDS = 200, 6
 H, S = EVENT_RECORD.header, EVENT_RECORD.samples
 # lifted window: N samples from the switch, M - N preset samples before it
 N_OUT, N_IN = 20, 50
@@ -70,14 +79,65 @@ class DirectionLearner:
         return {k: v for k, v in info.items() if isinstance(v, (int, float, str, bool))}
 
 
-def _learner(core, model, sample_time, supply, settings):
+class EnergyLearner:
+    """The supervisor's ``best`` learner for one direction: a constant preset
+    at :class:`~emv_ilc.energy.EnergyLoop`'s level, the controller's own
+    reference (the preset is the same in both directions' coordinates)."""
+
+    def __init__(self, loop, late):
+        self.loop = loop
+        self.late = float(late)
+        self._level = loop.level
+        self.cycle = 0           # events learned from
+
+    def feedforward(self):
+        """``(u_pre, y_r)`` for the next event."""
+        return [self._level], []
+
+    def state(self):
+        """What the direction learned, JSON-ready (``u_pre``, ``y_r``: the next
+        feedforward, as the SVD learner's state has it)."""
+        return dict(self.loop.state(), level=self._level, cycle=self.cycle,
+                    u_pre=[self._level], y_r=[])
+
+    def restore(self, state):
+        """Continue from :meth:`state`."""
+        self.loop.restore(state)
+        self._level, self.cycle = float(state['level']), int(state['cycle'])
+
+    def update(self, header, rows, metrics):
+        """Learn from one event's record and metrics; return the loop's info."""
+        self.cycle += 1
+        info = self.loop.update(self._level, outcome(metrics, self.late))
+        self._level = self.loop.level
+        return info
+
+
+def _energy_learner(core, model, sample_time, supply, params):
+    def run(level, seed):
+        r = simulate_event(core, model, sample_time=sample_time, held=True, settle=3,
+                           feedforward=Feedforward((level,), ()), samples=CALIBRATION_SAMPLES,
+                           noise=seed is not None, seed=seed or 0)
+        return (None if r.contact is None else abs(r.contact.v)), r.travel_time
+    cal = calibrate(run, supply, params['travel_limit'], seeds=CALIBRATION_SEEDS)
+    # late: a stall, not a gas force's slower flight (+20 N: +0.2 ms on hoffmann2003)
+    return EnergyLearner(EnergyLoop(cal, params['v_target'], supply),
+                         cal.travel + params['late_slack'])
+
+
+def _check_design(core):
     # seed 000's law learns a preset voltage sequence around the inner loop's
-    # equilibrium voltage and the reference of its linear closed loop
+    # equilibrium voltage and the reference of its linear closed loop; the
+    # energy loop a constant preset of such a loop (the others' presets are
+    # placed pulses or the release sequence)
     if not (hasattr(core, 'u_eq') and hasattr(core, 'closed_loop')):
         raise ValueError(f"controller '{core.name}' has no ILC design: seed 000's learning "
                          "needs an inner loop with a linear closed loop and an equilibrium "
                          "preset voltage (lqr, posflux); run it with ilc:=false "
                          "(run_testbench.sh --no-ilc)")
+
+
+def _learner(core, model, sample_time, supply, settings):
     # learning starts from the inner loop's own preset (seed 000: U^0)
     u_pre = float(getattr(core, 'preset_voltage', core.u_eq))
     closed = core.closed_loop()
@@ -106,10 +166,19 @@ def _learner(core, model, sample_time, supply, settings):
 def make_learners(params, supply):
     """``{-1: DirectionLearner or None, +1: ...}`` from the supervisor's parameters."""
     model = make_model(params['model'])
-    core = make_controller(params['controller'], model, params['sample_time'], supply)
-    learner = _learner(core, model, params['sample_time'], supply, params['ilc_settings'])
+    core = make_controller(params['controller'], model, params['sample_time'], supply,
+                           params['estimator'])
+    _check_design(core)
+    if params['ilc_settings'] == 'best':
+        learner = _energy_learner(core, model, params['sample_time'], supply, params)
+    else:
+        learner = DirectionLearner(
+            _learner(core, model, params['sample_time'], supply, params['ilc_settings']),
+            -1, params['sample_time'])
     out = {}
     for event, name in ((-1, 'open'), (1, 'close')):
         if params['learn'] in ('both', name):   # directions mirror: one design, two copies
-            out[event] = DirectionLearner(copy.deepcopy(learner), event, params['sample_time'])
+            out[event] = copy.deepcopy(learner)
+            if isinstance(learner, DirectionLearner):
+                out[event].mirror = -event
     return out

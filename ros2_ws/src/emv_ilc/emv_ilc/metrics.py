@@ -60,12 +60,16 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
     ``contact_time`` (impact time since the release).
 
     ``contacts``: ``(t, v, seat)`` impacts of the plant; the first one on the
-    target seat after the release is the event's impact.
+    target seat after the release, and before a missed armature was being
+    caught (``recover_index``), is the event's impact.  ``recovered``: a miss
+    caught on a seat.
     """
     cycle, event = int(header[H.i_cycle]), int(header[H.i_event])
     t_release = rows[0][S.i_t] if rows else math.nan
+    k_rec = int(header[H.i_recover_index])
+    t_end = rows[k_rec][S.i_t] if 0 <= k_rec < len(rows) else math.inf
     impact = next(((t, v) for t, v, seat in contacts
-                   if seat == event and t >= t_release - 1e-12), None)
+                   if seat == event and t_release - 1e-12 <= t < t_end), None)
     err = [r[S.i_y] - r[S.i_y_d] for r in rows if math.isfinite(r[S.i_y_d])]
     energy = sum(r[S.i_u_l] * r[S.i_i_l] + r[S.i_u_u] * r[S.i_i_u] for r in rows) * sample_time
     k_fb = header[H.i_switch_index]
@@ -82,5 +86,6 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
         'peak_voltage': max((max(abs(r[S.i_u_l]), abs(r[S.i_u_u])) for r in rows), default=0.0),
         'coil_energy': energy,
         'gas_force_peak': gas_force_peak,
+        'recovered': k_rec >= 0 and int(header[H.i_seat]) != 0,
         'contact_time': None if impact is None else impact[0] - t_release,
     }

@@ -3,8 +3,9 @@
 Runs the engine-like schedule (events alternate open / close, ``dwell``
 samples between one event's end and the next release), the gas-force
 scenario of seed 000 Sec. VII (the peak grows by ``gas_force_step`` every
-``gas_force_every`` cycles, opposing (+) or aiding (-) the opening), and
-one learner per direction.  A record that never arrives, arrives twice or
+``gas_force_every`` openings up to ``gas_force_max``, opposing (+) or
+aiding (-) the opening: with 2 N, 10 and 20 N it reaches 20 N at the 100th
+opening), and one learner per direction.  A record that never arrives, arrives twice or
 has the wrong shape is skipped; a learned feedforward with NaN or beyond
 the supply is never released.
 """
@@ -35,7 +36,8 @@ class Supervisor:
     """
 
     def __init__(self, cycles, first_event, dwell_samples, sample_time, supply_voltage,
-                 learners, gas_force_step=0.0, gas_force_every=10, gas_force_sign=1.0):
+                 learners, gas_force_step=0.0, gas_force_every=10, gas_force_sign=1.0,
+                 gas_force_max=20.0):
         self.cycles = int(cycles)
         self.next_event = first_event
         self.dwell = int(dwell_samples)
@@ -44,7 +46,10 @@ class Supervisor:
         self.learners = learners
         self.gas_step = float(gas_force_step) * (1.0 if gas_force_sign >= 0 else -1.0)
         self.gas_every = int(gas_force_every)
+        self.gas_max = float(gas_force_max)
         self.cycle = 0
+        self.openings = 0             # opening events commanded so far
+        self._gas = {}                # cycle -> the peak it ran with
         self.waiting = None           # (cycle, event) commanded, record not yet in
         self.results = []
         self.skipped = []
@@ -55,10 +60,13 @@ class Supervisor:
         """True when every cycle has a result or was skipped."""
         return self.cycle >= self.cycles and self.waiting is None
 
-    def gas_force_peak(self, cycle=None):
-        """Peak gas force (N) for ``cycle``: grows by the step every ``gas_every`` cycles."""
-        c = self.cycle if cycle is None else cycle
-        return self.gas_step * (c // self.gas_every) if self.gas_every else 0.0
+    def gas_force_peak(self):
+        """Peak gas force (N, signed) for the next event: the j-th opening (from 1)
+        runs at ``step * (j // every)``, at most ``gas_force_max``; a closing keeps
+        the last opening's (the force acts during openings only)."""
+        j = self.openings + (self.next_event == OPEN)
+        peak = min(abs(self.gas_step) * (j // self.gas_every), self.gas_max)
+        return math.copysign(peak, self.gas_step) if self.gas_step else 0.0
 
     def feedforward(self, event):
         """Checked feedforward of the next ``event``, or None for the controller's own."""
@@ -82,6 +90,7 @@ class Supervisor:
             return None
         n_start = 0 if self.last_n is None else self.last_n + self.dwell
         cmd = (self.cycle, self.next_event, n_start)
+        self._gas[self.cycle] = self.gas_force_peak()
         self.waiting = cmd[:2]
         return cmd
 
@@ -98,7 +107,7 @@ class Supervisor:
         self.last_n = int(rows[-1][1])
         t_leave = leave_time(truth, -event, rows[0][2])
         m = event_metrics(header, rows, self.sample_time, contacts, t_leave,
-                          self.gas_force_peak(cycle))
+                          self._gas.pop(cycle, 0.0))
         learner = self.learners.get(event)
         if learner is not None:
             m['ilc'] = learner.update(header, rows, m)
@@ -109,6 +118,7 @@ class Supervisor:
     def state(self):
         """Schedule and learners after the last finished cycle, JSON-ready."""
         return {'cycle': self.cycle, 'next_event': self.next_event, 'last_n': self.last_n,
+                'openings': self.openings,
                 'results': len(self.results), 'skipped': [list(s) for s in self.skipped],
                 'learners': {str(e): lr.state() for e, lr in self.learners.items() if lr}}
 
@@ -124,6 +134,7 @@ class Supervisor:
             if lr:
                 lr.restore(learned[str(e)])
         self.cycle, self.next_event = int(state['cycle']), int(state['next_event'])
+        self.openings = int(state['openings'])
         self.last_n = None if state['last_n'] is None else int(state['last_n'])
         self.skipped = [tuple(s) for s in state['skipped']]
         self.waiting = None
@@ -146,4 +157,5 @@ class Supervisor:
 
     def _advance(self, event):
         self.cycle += 1
+        self.openings += event == OPEN
         self.next_event = -event

@@ -176,10 +176,12 @@ FEEDFORWARD = SegmentedLayout('/emv/feedforward', ('header', ('cycle', 'event'))
 #: controller -> supervisor: one finished valve event, per sample (wire coordinates)
 EVENT_RECORD = SegmentedLayout(
     '/emv/event_record',
-    ('header', ('cycle', 'event', 'n_release', 'switch_index', 'y_fb', 'v_fb', 'landed')),
+    ('header', ('cycle', 'event', 'n_release', 'switch_index', 'y_fb', 'v_fb', 'landed',
+                'recover_index', 'seat')),
     ('samples', ('k', 'n', 't', 'y', 'i_l', 'i_u', 'phi_l', 'phi_u', 'u_l', 'u_u', 'phase',
                  'y_hat', 'v_hat', 'y_d', 'y_r')), allow_nan=True)
 #: supervisor: figures of each finished cycle (event -1 open / +1 close; NaN = none)
 CYCLE_METRICS = Layout('/emv/cycle_metrics', ('cycle', 'event', 'landed', 'contact_velocity',
                                               'travel_time', 'switch_time', 'rms_error',
-                                              'peak_voltage', 'coil_energy', 'gas_force_peak'))
+                                              'peak_voltage', 'coil_energy', 'gas_force_peak',
+                                              'recovered'))
