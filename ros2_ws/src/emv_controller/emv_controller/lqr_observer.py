@@ -27,25 +27,32 @@ import control
 import numpy as np
 
 from emv_controller.base import EventController, float_rows, hold_voltage
-from emv_controller.estimators import ESTIMATORS, make_estimator
+from emv_controller.estimators import DEFAULT_PROCESS, ESTIMATORS, make_estimator
 from emv_controller.linearise import linearise_at_contact
 
 __all__ = ['LQRObserverController', 'desired_trajectory']
 
-#: options of an ``ekf`` / ``kalman`` estimate for landing: no augmented force
-#: state.  Its random walk (for an unknown gas force) carries the sensor noise
-#: into the velocity estimate and so into the feedback voltage: measured on
-#: hoffmann2003 under seed 000's noise, 30 seeds at a constant preset near the
-#: boundary, the impact velocity scatters by 0.022 m/s with it and 0.001 m/s
-#: without (and 13-30 % of those events landed late with it, none without).
-LANDING_ESTIMATOR = {'augment': ()}
+#: options of an ``ekf`` / ``kalman`` estimate for landing: the augmented force
+#: state (an unknown gas force) with a random walk of 0.3 of the estimator's
+#: default.  Measured on hoffmann2003 near the boundary of the preset (30 seeds
+#: of seed 000's noise; a boundary search with a gas force): without the state
+#: the impact scatters by 0.001 m/s under noise but lands no softer than 0.11
+#: (+10 N) and 0.25 m/s (+20 N); with the default walk it lands at 0.03 m/s
+#: under both forces but scatters by 0.022 m/s (13-30 % of the events late);
+#: at 0.3 of it 0.028 and 0.024 m/s and a scatter of 0.009 m/s, none late.
+LANDING_ESTIMATOR = {'augment': ('force',), 'process': DEFAULT_PROCESS._replace(
+    force_rate=0.3 * DEFAULT_PROCESS.force_rate, force_slope=0.3 * DEFAULT_PROCESS.force_slope)}
 # samples the estimate must stay within 10 um of the seat to count as landed
 _LANDED_SAMPLES = 3
 _LANDED_GAP = 1.0e-5
 # an estimate this close to the seat (m) and this slow (m/s) for this many
 # samples hovers: the linear loop holds it off the seat against a force it does
 # not model (seen: -4 N of gas force on a valve that touched its seat and left)
-_HOVER_GAP, _HOVER_SPEED, _HOVER_SAMPLES = 0.15e-3, 0.05, 10
+_HOVER_GAP, _HOVER_SPEED, _HOVER_SAMPLES = 0.3e-3, 0.05, 10
+# an estimate that touched the seat and moves away within this gap (m) is
+# pulled back (seen: a closing valve pulled off its seat with too little flux,
+# the opening gas force then pulling it further)
+_RECAPTURE_GAP = 0.5e-3
 # coil current, in seat-equilibrium currents, from which a landed armature is held
 # open loop (the hold voltage's steady state is 1.22 of it on hoffmann2003)
 _HOLD_MARGIN = 1.1
@@ -161,6 +168,7 @@ class LQRObserverController(EventController):
             self.estimator.reset(self.model.seated_state(1, self.u_hold))
         self._near = 0
         self._hover = 0
+        self._touched = False
         self._holding = False
         self._planned_landing = 0
         self.signals = {}
@@ -186,10 +194,16 @@ class LQRObserverController(EventController):
         return desired_trajectory(self.y_fb, self.v_fb, self.model.y_seat,
                                   j * self.sample_time, self.beyond)
 
-    def _seated(self):
-        """True when an estimator's estimate rests on the lower seat (never for
-        the paper's observer, whose estimate only approaches it)."""
-        return self.estimator is not None and self.estimator.seat < 0
+    def _pull_in(self, x_hat):
+        """True when the estimate says the linear loop lets the armature get away
+        near the seat: it hovers short of it (a force the loop does not know), or
+        it touched and is being pulled off (the flux came up short); the full
+        supply then pulls it in.  Never for the paper's observer."""
+        if self.estimator is None:
+            return False
+        gap = x_hat[0] + self.lin.y0 + self.model.y_seat
+        return self._hover >= _HOVER_SAMPLES or (self._touched and x_hat[1] > 0.0
+                                                 and gap < _RECAPTURE_GAP)
 
     def _observe(self, s):
         """State estimate (deviations from the contact point) before this
@@ -241,19 +255,17 @@ class LQRObserverController(EventController):
             # the spring pull the armature off again; with a margin, as the
             # seat-equilibrium current itself leaves a touch at the noise's mercy
             self._holding = s.i_l >= _HOLD_MARGIN * self.i_eq
-        if self.phase == 'feedback' and self._hover >= _HOVER_SAMPLES:
-            # it hovers short of the seat (a force the linear loop does not know,
-            # such as a gas force on a valve that touched and left): pull it in
+        if self.phase == 'feedback' and self._pull_in(x_hat):
             u_l = self.supply
         elif self.phase == 'feedback':
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
             y_r = self._reference(j)
             u_l = self.clip(self.u_eq + self._feedback(y_r, x_hat, s))
-        elif self.phase == 'landed' and not self._holding and self._seated():
-            # on the seat by the estimator, the flux still short of holding it:
-            # the full supply raises it fastest (a touch at the seat-equilibrium
-            # flux is pulled off by the spring within a sample or two)
+        elif self.phase == 'landed' and not self._holding and self.estimator is not None:
+            # on the seat by the estimator (or microns short of it), the flux still
+            # short of holding it: the full supply raises it fastest (a touch at the
+            # seat-equilibrium flux is pulled off by the spring within a sample or two)
             u_l = self.supply
         elif self.phase == 'landed' and not self._holding:
             # landed by the plan only (a noisy estimate): press on past the seat
@@ -273,6 +285,7 @@ class LQRObserverController(EventController):
             hovering = self.estimator is not None and gap < _HOVER_GAP and \
                 abs(x_hat[1]) < _HOVER_SPEED
             self._hover = self._hover + 1 if hovering else 0
+            self._touched = self._touched or gap < _LANDED_GAP
             # with a noisy sensor the observer's estimate never rests within 10 um:
             # then the plan's own landing time (plus a margin) says landed (an
             # estimator's estimate rests on the seat)

@@ -161,15 +161,11 @@ class ValveEventRunner:
             self._landed_at = k
         if self._landed_at is not None and k - self._landed_at >= self.post_samples:
             return (u_l, u_u), self._finish(True, rec.event)
-        lost = self._landed_at is None and self.recovery.lost()
-        if lost or k + 1 >= self.max_samples:
-            if not lost and (seat_of(y, core.model.y_seat) == rec.event
-                             or not self.recovery_samples):
-                return (u_l, u_u), self._finish(False, rec.event)   # missed, but it is there
+        if (self._landed_at is None and self.recovery.lost()) or k + 1 >= self.max_samples:
             if self.recovery_samples:
-                rec.recover_index = k + 1
-            else:
-                return (u_l, u_u), self._finish(False, 0)           # left in mid-stroke
+                rec.recover_index = k + 1     # caught next sample (near a seat: held there)
+            else:      # left where it is; the seat as the sensor says
+                return (u_l, u_u), self._finish(False, seat_of(y, core.model.y_seat))
         return (u_l, u_u), None
 
     def _recover(self, k, n, t, y, i_l, i_u, phi_l, phi_u):

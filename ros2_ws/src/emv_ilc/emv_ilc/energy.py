@@ -14,7 +14,9 @@ above it.
 :class:`EnergyLoop` brackets the boundary instead.  It estimates ``u*`` with a
 scalar Kalman filter, one measurement per on-time landing (``u - v_c^2 / c``,
 whose noise is the event-to-event scatter of the loop under sensor noise),
-and issues ``u* + v_target^2 / c``.  A late landing or a miss without
+and issues ``u* + v_target^2 / c``; a measurement three standard
+deviations off says the boundary moved and is taken at (almost) full
+weight.  A late landing or a miss without
 contact says ``u* > u``: the estimate is moved above ``u`` by a jump that
 doubles while the outcomes stay short, and then shrinks to what the last
 recovery needed (a gas-force step moves the boundary by about 1.1 V per N on
@@ -30,6 +32,14 @@ import math
 from collections import namedtuple
 
 __all__ = ['Calibration', 'EnergyLoop', 'Outcome', 'bounced_soft', 'calibrate', 'outcome']
+
+# a boundary measurement this many standard deviations off the estimate says
+# the boundary moved: it is taken at (almost) full weight
+_JUMP_SIGMAS = 3.0
+# the weight of such a measurement that moves the boundary down
+_JUMP_DOWN = 0.8
+# the next late event's first step, in boundary moves of the last run of them
+_JUMP_MARGIN = 1.3
 
 #: the design model's boundary ``u_star`` (V), ``c`` (m^2/s^2 per V), the
 #: event-to-event standard deviation of ``v_c^2`` near the boundary under the
@@ -86,8 +96,8 @@ class EnergyLoop:
         fast conditions may change (a gas force growing, a coil warming).
     jump : float, optional
         First step (V) above a late or short event's level without a bracket;
-        default four times the target's margin ``v_target^2 / c``.  It grows
-        to the shift the last run of late or short events needed.
+        default four times the target's margin ``v_target^2 / c``.  It becomes
+        how far the boundary moved in the last run of late or short events.
     memory : int
         Events after which a bracket end is forgotten.
     """
@@ -111,7 +121,7 @@ class EnergyLoop:
         self.p = self.r + self.q
         self.jump = self.jump0
         self.lo = self.hi = None       # (level, age) of the bracket ends
-        self._short_from = None        # level of the first late/short event of a run
+        self._short_from = None        # boundary estimate before a run of late/short events
         self._step = None
 
     @property
@@ -137,7 +147,7 @@ class EnergyLoop:
                 nxt = 0.5 * (level + self.hi[0])
             else:
                 if self._step is None:
-                    self._short_from, self._step = level, self.jump
+                    self._short_from, self._step = self.u_star, self.jump
                 else:
                     self._step *= 2.0
                 nxt = level + self._step
@@ -147,12 +157,20 @@ class EnergyLoop:
         self.hi = (level, 0)
         if self.lo is not None and self.lo[0] >= level:
             self.lo = None
-        if self._step is not None:      # back on time: remember how far it took
-            self.jump = max(self.jump0, level - self._short_from)
-            self._step = None
         z = level - result.v ** 2 / self.cal.c                # this event's boundary
+        if self._step is not None:      # back on time: remember how far the boundary moved
+            # (the next jump a little further: a landing just above the boundary is
+            # soft, one just below it is late)
+            self.jump = max(self.jump0, _JUMP_MARGIN * (min(z, level) - self._short_from))
+            self._step = None
         p = self.p + self.q
         k = p / (p + self.r) if self.r else 1.0
+        if (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
+            # no noise: the boundary moved (a gas-force step).  Downwards not all
+            # the way: v^2 = c (u - u*) overstates a large surplus a little, and
+            # a level short of the boundary lands late where one above lands hard
+            k = max(k, 1.0 if z > self.u_star else _JUMP_DOWN)
+            p = k * self.r / (1.0 - k) if k < 1.0 else 0.0
         self.u_star += k * (z - self.u_star)
         self.p = (1.0 - k) * p
         if self.lo is not None and self.level <= self.lo[0]:
