@@ -233,13 +233,17 @@ def _kill_and_restart(graph, name, pause, while_down=lambda: None):
     graph.start()
     graph.wait_metrics(3)
     t_kill = graph.kill(name)
+    # the cycles the kill caught in flight (the last one with metrics, its record
+    # possibly cut short, and the next one) are the fault's; the rest must land
+    in_flight = max(int(m['cycle']) for _, m in graph.monitor.metrics) + 1
     down = while_down()
     time.sleep(pause)
     t_up = time.monotonic()
     graph.start(name)
     report = graph.finish()
     problems = []
-    _finished(graph, report, problems, _metrics_after(graph, t_kill))
+    _finished(graph, report, problems, [m for _, m in graph.monitor.metrics
+                                        if int(m['cycle']) > in_flight])
     return t_kill, t_up, report, problems, down
 
 
