@@ -1,7 +1,9 @@
 """The driver's pure cores against a fake sysfs / IIO tree (no ROS): PWM write
-sequences, IIO reading, calibration, every safety trip, shutdown."""
+sequences, IIO reading, calibration, every safety trip, the guard's
+heartbeat, shutdown."""
 
 import errno
+import fcntl
 import importlib.util
 import math
 import os
@@ -15,10 +17,12 @@ import yaml
 from emv_plant.calibration import Calibration, load_calibration
 from emv_plant.driver import Driver, check
 from emv_plant.fake_device import FakeDevice, make_tree
+from emv_plant.heartbeat import ENV, PIPE_SIZE, GuardLost, Link
 from emv_plant.iio import BufferedAdc, SysfsAdc, parse_type
 from emv_plant.models import make_model
 from emv_plant.plant import Rejected
 from emv_plant.pwm import PwmChannel
+from emv_plant.robust_lock import RobustLock
 from emv_plant.sysfs import read_attr, write_attr
 
 PWM = 'sys/class/pwm/pwmchip0'
@@ -478,6 +482,67 @@ def test_an_exception_trips_and_disables_the_pwm(tmp_path):
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     assert log[-1].startswith('SAFETY TRIP exception: FileNotFoundError')
     assert d.status()['fault'].startswith('exception')
+
+
+# -- the guard's heartbeat ---------------------------------------------------------
+
+def guard_link():
+    """A link as the guard hands it to the driver, and the pipe's read end."""
+    beats, w = os.pipe()
+    fcntl.fcntl(beats, fcntl.F_SETPIPE_SZ, PIPE_SIZE)
+    return Link(w, RobustLock.create()), beats
+
+
+def guarded(tmp_path, link):
+    root, cal = tree(tmp_path)
+    log = []
+    p = check({'root': root, 'calibration_file': cal, 'supply_voltage': 200.0})
+    return Driver(p, write_attr, log.append, link), log, root
+
+
+def test_every_sample_beats_and_a_dead_guard_trips_guard_lost(tmp_path):
+    link, beats = guard_link()
+    d, log, root = guarded(tmp_path, link)
+    d.tick(0.0)
+    d.command(0, 40.0, 40.0, 0.0)
+    d.tick(0.001)
+    assert os.read(beats, 64) == b'..'
+    assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['1', '1']
+    os.close(beats)   # the guard has died
+    with pytest.raises(GuardLost):
+        d.tick(0.002)
+    assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
+    assert log[-1].startswith('SAFETY TRIP guard_lost: the guard has died')
+    assert d.status()['fault'].startswith('guard_lost')
+    d.close()
+
+
+def test_the_sampling_thread_holds_the_lock_and_close_ends_the_heartbeat(tmp_path):
+    link, beats = guard_link()
+    d, _, _ = guarded(tmp_path, link)
+    sampler = threading.Thread(target=d.tick, args=(0.0,))
+    sampler.start()
+    sampler.join()
+    assert link.lock.acquire() is True   # its thread ended holding it: the guard wakes
+    assert d.close() == []
+    assert os.read(beats, 64) == b'.' and os.read(beats, 64) == b''   # end of file
+
+
+def test_a_guard_that_stopped_reading_is_lost_after_pipe_size_beats():
+    link, beats = guard_link()
+    for _ in range(PIPE_SIZE):
+        link.beat()
+    with pytest.raises(GuardLost, match=f'has not read the last {PIPE_SIZE}'):
+        link.beat()
+
+
+def test_the_link_comes_from_the_environment_or_not_at_all(tmp_path):
+    assert Link.from_environment({}) is None
+    regular = os.open(tmp_path / 'f', os.O_CREAT | os.O_RDWR)
+    for text in ('x', str(regular), '1,2,3'):
+        with pytest.raises(ValueError, match=f'environment variable {ENV}'):
+            Link.from_environment({ENV: text})
+    os.close(regular)
 
 
 def test_close_switches_both_coils_off_even_if_one_fails(tmp_path):

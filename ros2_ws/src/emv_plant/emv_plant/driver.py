@@ -1,10 +1,11 @@
 """The real bench behind driver_node, free of ROS: PWM outputs, IIO inputs,
 calibration, flux reconstruction and the safety layer, on the wall clock.
 
-Per sample (:meth:`Driver.tick`): read the ADC channels, calibrate, check the
-safety limits, re-apply the held command with the newly measured supply, and
-return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of CONTRACT.md
-(``t = n * sample_time``; NaN for flux that is not measured).  The caller
+Per sample (:meth:`Driver.tick`): beat the guard's heartbeat (if there is
+one), read the ADC channels, calibrate, check the safety limits, re-apply the
+held command with the newly measured supply, and return the measurement
+``(n, t, y, i_l, i_u, phi_l, phi_u)`` of CONTRACT.md (``t = n * sample_time``;
+NaN for flux that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -20,12 +21,13 @@ from collections import Counter, deque
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
 from emv_plant.driver_parameters import FLUX_SOURCES, PARAMETERS
 from emv_plant.gpio import make_line
+from emv_plant.heartbeat import GuardLost
 from emv_plant.iio import BufferedAdc, SysfsAdc
 from emv_plant.models import MODELS, make_model
 from emv_plant.parameters import ParameterError, check_specs
 from emv_plant.plant import Rejected, check_command
 from emv_plant.pwm import PwmChannel
-from emv_plant.safety import Safety
+from emv_plant.safety import Safety, attempt
 from emv_plant.sysfs import write_attr
 
 __all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'Timing', 'check']
@@ -115,10 +117,11 @@ class Driver:
     """PWM + IIO + safety of one actuator, built from :func:`check`'ed parameters.
 
     ``write(path, value)`` writes every sysfs attribute (tests record it);
-    ``log(line)`` receives each safety trip.
+    ``log(line)`` receives each safety trip; ``link`` is the heartbeat to the
+    guard (:class:`emv_plant.heartbeat.Link`), beaten every sample, or None.
     """
 
-    def __init__(self, p, write=write_attr, log=print):
+    def __init__(self, p, write=write_attr, log=print, link=None):
         self.p = p
         self.sample_time = p['sample_time']
         self.model = make_model(p['model'])
@@ -140,6 +143,7 @@ class Driver:
         self.supply = p['supply_voltage']
         self.coils = []
         self.adc = None
+        self.link = link
         try:
             if p['adc'] == 'buffered':
                 self.adc = BufferedAdc(p['root'], channels[0][0], [c for _, c in channels],
@@ -176,6 +180,12 @@ class Driver:
         return self._guard(self._tick, now)
 
     def _tick(self, now):
+        if self.link is not None:
+            try:
+                self.link.beat()
+            except GuardLost as err:   # latched: _guard switches off, the node stops
+                self.safety.trip('guard_lost', str(err))
+                raise
         volts = self.adc.read()
         if volts is None:
             self.counts['adc_no_data'] += 1
@@ -259,16 +269,12 @@ class Driver:
             coil.off()
 
     def close(self):
-        """Safe state, then release the lines and the ADC (every step tried)."""
-        errors = []
-        for step in [c.off for c in self.coils] + \
-                [c.line.release for c in self.coils if c.line is not None] + \
-                ([self.adc.close] if self.adc is not None else []):
-            try:
-                step()
-            except Exception as err:   # keep going: the other coil must still go off
-                errors.append(f'{type(err).__name__}: {err}')
-        return errors
+        """Safe state, then release the lines and the ADC, then close the guard's
+        heartbeat (its end tells the guard the loop stopped on purpose); every
+        step is tried.  Returns the errors."""
+        return attempt([c.off for c in self.coils] +
+                       [c.line.release for c in self.coils if c.line is not None] +
+                       [x.close for x in (self.adc, self.link) if x is not None])
 
     def status(self):
         """Counters for logs and diagnostics: flat, except ``rejected`` and

@@ -9,7 +9,10 @@ independent of how the executor schedules timers; a lock serialises it with
 the command callbacks.  The safety layer (:mod:`emv_plant.safety`) acts
 independently of the controller; ``true`` on the emergency-stop topic latches
 it.  PWM is disabled on shutdown (Ctrl-C, SIGTERM) and on any exception (the
-node then exits with code 1).  No truth topics, no /clock: real time only.
+node then exits with code 1).  Started by the guard (:mod:`emv_plant.guard`),
+the sampling loop beats its heartbeat every sample, and the node stops (code
+1, trip ``guard_lost``) when the guard has died.  No truth topics, no /clock:
+real time only.
 
 Run: ``ros2 run emv_plant driver_node --ros-args --params-file config/driver.yaml``
 (or ``install/emv_plant/lib/emv_plant/driver_node`` where no ``ros2`` CLI exists).
@@ -28,6 +31,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 from emv_plant.contract import EMERGENCY_STOP, EMV_QOS, FieldError, MEASUREMENT, VOLTAGE_COMMAND
 from emv_plant.driver import PARAMETERS, Driver, check
 from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.heartbeat import GuardLost, Link
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.plant import Rejected
 from emv_plant.sysfs import write_attr
@@ -60,8 +64,9 @@ class DriverNode(Node):
         values = declare_specs(self, PARAMETERS)
         values['calibration_file'] = _resolve(values['calibration_file'])
         self.params = check(values)
+        link = Link.from_environment()
         try:
-            self.driver = Driver(self.params, write, log=self.get_logger().error)
+            self.driver = Driver(self.params, write, log=self.get_logger().error, link=link)
         except OSError as err:   # TimeoutError included: no hardware at root
             raise ValueError(f"no bench hardware under root '{self.params['root']}' "
                              f'(pwm_chip {self.params["pwm_chip"]}, calibration channels): '
@@ -83,7 +88,8 @@ class DriverNode(Node):
             f"{p['pwm_channel_u']} at {p['pwm_period']} ns, ADC {p['adc']}, "
             f"{', '.join(self.driver.quantities)}; T = {p['sample_time']} s, limits "
             f"{p['voltage_limit']} V / {p['current_limit']} A, watchdog "
-            f"{p['watchdog_timeout']} s, flux {p['flux_source']} ({self.driver.model.name})")
+            f"{p['watchdog_timeout']} s, flux {p['flux_source']} ({self.driver.model.name}); "
+            f"{'guarded (heartbeat every sample)' if link else 'no guard'}")
         self._thread.start()
 
     def _sample_loop(self):
@@ -107,8 +113,8 @@ class DriverNode(Node):
             if self._stop.is_set() or not self.context.ok():
                 return   # shutting down (Ctrl-C): not a failure
             self.failure = err
-            self.get_logger().error(f'driver_node stops: {type(err).__name__}: {err}\n'
-                                    f'{traceback.format_exc()}')
+            trace = '' if isinstance(err, GuardLost) else f'\n{traceback.format_exc()}'
+            self.get_logger().error(f'driver_node stops: {type(err).__name__}: {err}{trace}')
 
     def _reject(self, cause, err):
         self.get_logger().warning(f'rejected voltage command ({cause}, '

@@ -17,6 +17,8 @@ trip                      condition                                  clears
 ``watchdog``              no valid command for ``watchdog_timeout``  next valid
                           (armed by the first valid command)         command
 ``undervoltage``          measured supply below ``supply_min``       supply back
+``guard_lost``            the guard's heartbeat pipe is closed or    restart
+                          full (:mod:`emv_plant.heartbeat`)
 ========================  =========================================  ==========
 
 Latched trips hold the safe state until the driver restarts (no reset
@@ -27,9 +29,21 @@ episode (consecutive clipped commands) is one trip.
 
 from collections import Counter
 
-__all__ = ['LATCHING', 'Safety']
+__all__ = ['LATCHING', 'Safety', 'attempt']
 
-LATCHING = ('current_limit', 'emergency_stop', 'exception')
+LATCHING = ('current_limit', 'emergency_stop', 'exception', 'guard_lost')
+
+
+def attempt(steps):
+    """Call every one of ``steps`` even if some fail (switching off: the other
+    coil must still go off); return the failures as ``'Type: message'``."""
+    errors = []
+    for step in steps:
+        try:
+            step()
+        except Exception as err:
+            errors.append(f'{type(err).__name__}: {err}')
+    return errors
 
 
 class Safety:
