@@ -1,6 +1,6 @@
 """The driver's pure cores against a fake sysfs / IIO tree (no ROS): PWM write
-sequences, IIO reading, calibration, every safety trip, the guard's
-heartbeat, shutdown."""
+sequences, IIO reading, calibration, every safety trip, the guard's heartbeat
+and the heartbeat line, shutdown."""
 
 import errno
 import fcntl
@@ -484,7 +484,7 @@ def test_an_exception_trips_and_disables_the_pwm(tmp_path):
     assert d.status()['fault'].startswith('exception')
 
 
-# -- the guard's heartbeat ---------------------------------------------------------
+# -- the guard's heartbeat, the heartbeat line -------------------------------------
 
 def guard_link():
     """A link as the guard hands it to the driver, and the pipe's read end."""
@@ -545,6 +545,16 @@ def test_the_link_comes_from_the_environment_or_not_at_all(tmp_path):
     os.close(regular)
 
 
+def test_the_heartbeat_line_toggles_every_sample_and_rests_inactive(tmp_path):
+    d, kernel, _, _ = driver(tmp_path, gpio_lines=(7,), heartbeat_gpio='sysfs',
+                             heartbeat_line=7)
+    for k in range(3):
+        d.tick(k * 0.001)
+    d.close()
+    assert [v for path, v in kernel.writes if path.startswith('sys/class/gpio/gpio7')] == \
+        ['low', '1', '0', '1', '0']
+
+
 def test_close_switches_both_coils_off_even_if_one_fails(tmp_path):
     d, kernel, _, root = driver(tmp_path)
     d.tick(0.0)
@@ -572,7 +582,8 @@ def test_the_shipped_configuration_is_valid(tmp_path):
     ({'current_limit': 0.0}, 'current_limit'), ({'pwm_period': 50000.0}, 'pwm_period'),
     ({'calibration_file': '/nonexistent.yaml'}, 'calibration_file'),
     ({'flux_source': 'search_coil'}, 'flux_source'), ({'pwm_channel_u': 0}, 'pwm_channel_u'),
-    ({'root': '/nonexistent-root'}, 'root')])
+    ({'root': '/nonexistent-root'}, 'root'),
+    ({'direction': 'sysfs', 'heartbeat_gpio': 'sysfs', 'heartbeat_line': 0}, 'heartbeat_line')])
 def test_parameter_errors_name_the_parameter(tmp_path, params, name):
     root, cal = tree(tmp_path)
     with pytest.raises(ValueError, match=f"parameter '{name}'"):

@@ -21,6 +21,8 @@ driver_node:
     direction_line_l: 0
     direction_line_u: 1
     gpio_chip: /dev/gpiochip0
+    heartbeat_gpio: none         # none | sysfs | gpiod: a line toggled every sample
+    heartbeat_line: 2            #   (feeds a hardware watchdog, README Safety)
     supply_voltage: 0.0
     voltage_limit: 0.0
     current_limit: 10.0          # A, measured; beyond it: coils off, latched

@@ -1,11 +1,11 @@
 """The real bench behind driver_node, free of ROS: PWM outputs, IIO inputs,
 calibration, flux reconstruction and the safety layer, on the wall clock.
 
-Per sample (:meth:`Driver.tick`): beat the guard's heartbeat (if there is
-one), read the ADC channels, calibrate, check the safety limits, re-apply the
-held command with the newly measured supply, and return the measurement
-``(n, t, y, i_l, i_u, phi_l, phi_u)`` of CONTRACT.md (``t = n * sample_time``;
-NaN for flux that is not measured).  The caller
+Per sample (:meth:`Driver.tick`): beat the guard's heartbeat and toggle the
+heartbeat line (each if there is one), read the ADC channels, calibrate,
+check the safety limits, re-apply the held command with the newly measured
+supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
+CONTRACT.md (``t = n * sample_time``; NaN for flux that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -60,6 +60,10 @@ def check(values):
     if p['pwm_channel_l'] == p['pwm_channel_u']:
         raise ParameterError(f"parameter 'pwm_channel_u' = {p['pwm_channel_u']} is invalid: "
                              'the same channel as pwm_channel_l')
+    if p['heartbeat_gpio'] == p['direction'] != 'none' and \
+            p['heartbeat_line'] in (p['direction_line_l'], p['direction_line_u']):
+        raise ParameterError(f"parameter 'heartbeat_line' = {p['heartbeat_line']} is invalid: "
+                             'a direction line')
     p['calibration'] = cal
     return p
 
@@ -143,6 +147,7 @@ class Driver:
         self.supply = p['supply_voltage']
         self.coils = []
         self.adc = None
+        self.beacon = None          # heartbeat GPIO line for a hardware watchdog
         self.link = link
         try:
             if p['adc'] == 'buffered':
@@ -158,6 +163,8 @@ class Driver:
                 self.coils[-1].line = make_line(p['direction'], p['root'], p['gpio_chip'],
                                                 p[f'direction_line_{side}'], write,
                                                 p['export_timeout'])
+            self.beacon = make_line(p['heartbeat_gpio'], p['root'], p['gpio_chip'],
+                                    p['heartbeat_line'], write, p['export_timeout'])
         except BaseException:
             self.close()
             raise
@@ -186,6 +193,8 @@ class Driver:
             except GuardLost as err:   # latched: _guard switches off, the node stops
                 self.safety.trip('guard_lost', str(err))
                 raise
+        if self.beacon is not None:
+            self.beacon.set(not self.beacon.active)
         volts = self.adc.read()
         if volts is None:
             self.counts['adc_no_data'] += 1
@@ -272,8 +281,9 @@ class Driver:
         """Safe state, then release the lines and the ADC, then close the guard's
         heartbeat (its end tells the guard the loop stopped on purpose); every
         step is tried.  Returns the errors."""
-        return attempt([c.off for c in self.coils] +
-                       [c.line.release for c in self.coils if c.line is not None] +
+        lines = [line for line in [c.line for c in self.coils] + [self.beacon]
+                 if line is not None]
+        return attempt([c.off for c in self.coils] + [line.release for line in lines] +
                        [x.close for x in (self.adc, self.link) if x is not None])
 
     def status(self):
