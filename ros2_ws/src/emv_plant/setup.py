@@ -22,5 +22,6 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': ['plant_node = emv_plant.plant_node:main',
                                       'driver_node = emv_plant.driver_node:main',
-                                      'fake_device = emv_plant.fake_device:main']},
+                                      'fake_device = emv_plant.fake_device:main',
+                                      'guard = emv_plant.guard:main']},
 )

@@ -8,11 +8,16 @@ on), active = -V.  Two back ends with the same ``set(active)`` /
   interface, file-backed and so testable under a fake root;
 * :class:`GpiodLine`: the character device through libgpiod's Python
   binding (the optional ``gpiod`` package, v2 API), imported only when used.
+
+:func:`line_off` drives a line another process set up inactive (the guard's
+switch-off).  The same two back ends drive the optional heartbeat line.
 """
+
+import os
 
 from emv_plant.sysfs import export, under, write_attr
 
-__all__ = ['BACKENDS', 'GpiodLine', 'SysfsGpioLine', 'make_line']
+__all__ = ['BACKENDS', 'GpiodLine', 'SysfsGpioLine', 'line_off', 'make_line']
 
 BACKENDS = ('none', 'sysfs', 'gpiod')
 
@@ -22,7 +27,7 @@ class SysfsGpioLine:
 
     def __init__(self, root, line, write=write_attr, export_timeout=2.0):
         base = under(root, '/sys/class/gpio')
-        self.path = f'{base}/gpio{line}'
+        self.path = _sysfs_path(root, line)
         self._write = write
         export(f'{base}/export', line, f'{self.path}/direction', timeout=export_timeout,
                write=write)
@@ -65,6 +70,23 @@ class GpiodLine:
         """Leave the line inactive and give it back."""
         self.set(False)
         self._request.release()
+
+
+def _sysfs_path(root, line):
+    return under(root, f'/sys/class/gpio/gpio{line}')
+
+
+def line_off(backend, root, chip, line, write=write_attr):
+    """Drive ``line`` inactive without setting it up: sysfs writes ``value 0``
+    if the line is exported (an unexported line drives nothing); gpiod
+    requests the line inactive and gives it back, which succeeds only once
+    the process that held it is gone."""
+    if backend == 'sysfs':
+        value = f'{_sysfs_path(root, line)}/value'
+        if os.path.exists(value):
+            write(value, 0)
+    elif backend == 'gpiod':
+        GpiodLine(under(root, chip), line).release()
 
 
 def make_line(backend, root, chip, line, write=write_attr, export_timeout=2.0):

@@ -8,7 +8,9 @@ or ``period = 0`` (EINVAL) and a polarity change while enabled (EBUSY), so
 valid then), ``period``, ``polarity`` (if it differs), and leaves the
 channel disabled.  Afterwards only ``duty_cycle`` (0 <= duty <= period)
 and ``enable`` change; :meth:`PwmChannel.disable` writes ``duty_cycle 0``
-then ``enable 0``.  Values already in the file are not written again.
+then ``enable 0``.  Values already in the file are not written again,
+except by :meth:`PwmChannel.off_steps`, the guard's switch-off of a channel
+another process drove.
 """
 
 from emv_plant.sysfs import export, read_attr, under, write_attr
@@ -92,3 +94,15 @@ class PwmChannel:
         if self.enabled is not False:
             self._set('enable', 0)
             self.enabled = False
+
+    def off_steps(self):
+        """``duty_cycle 0``, then ``enable 0``, as two steps for
+        :func:`emv_plant.safety.attempt`, whatever this object last wrote."""
+        return [lambda: self._set('duty_cycle', 0), lambda: self._set('enable', 0)]
+
+    def is_enabled(self):
+        """What the ``enable`` file says now (an unexported channel is off)."""
+        try:
+            return read_attr(f'{self.path}/enable') != '0'
+        except FileNotFoundError:
+            return False
