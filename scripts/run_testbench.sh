@@ -17,8 +17,9 @@ usage: scripts/run_testbench.sh [options]
   --gas-force-sign +|-  + opposes the opening (default), - aids it
   --noise on|off        seed 000 sensor noise (default off)
   --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
-  --driver              the hardware driver_node (real time) instead of the simulator;
-                        its parameters: emv_plant's config/driver.yaml
+  --driver              the hardware driver_node (real time) instead of the simulator,
+                        started by its guard; its parameters: emv_plant's config/driver.yaml;
+                        at the end the driver's PWM channels must read disabled
   --fake-device         with --driver: a fake_device process (the model on files) on a
                         temporary tree in /dev/shm (or on --sysfs-root DIR)
   --sysfs-root DIR      with --driver: the driver's root of /sys and /dev (default /)
@@ -78,12 +79,14 @@ mkdir -p "$out/logs"
 export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( (RANDOM % 200) + 1 ))}
 
 declare -A pids
+installed() { echo "$root/ros2_ws/install/$1/lib/$1/$2"; }   # installed PKG EXE
 start() {   # start NAME PKG EXE ARGS...: one node as its own process, log in $out/logs
   local name=$1 pkg=$2 exe=$3; shift 3
-  if command -v ros2 >/dev/null 2>&1; then
+  # the guard never through ros2 run: that would stand between it and its signals
+  if [ "$exe" != guard ] && command -v ros2 >/dev/null 2>&1; then
     ros2 run "$pkg" "$exe" "$@" > "$out/logs/$name.log" 2>&1 &
   else
-    "$root/ros2_ws/install/$pkg/lib/$pkg/$exe" "$@" > "$out/logs/$name.log" 2>&1 &
+    "$(installed "$pkg" "$exe")" "$@" > "$out/logs/$name.log" 2>&1 &
   fi
   pids[$name]=$!
 }
@@ -135,7 +138,11 @@ elif [ $driver = true ]; then   # real time: every node at the driver's sample p
     driver_args+=(-p direction:=sysfs -p current_limit:=24.0 -p watchdog_timeout:=0.25)
   fi
   [ -n "$sysfs_root" ] && driver_args+=(-p "root:=$sysfs_root")
-  start driver emv_plant driver_node "${driver_args[@]}"
+  # the guard (README, Safety) runs the driver as its child, reads its outputs from these
+  # arguments, and switches them off when the driver dies or its sampling loop stalls;
+  # driver_node's loop blocks up to 0.34 s in a FastDDS publish while nodes are discovered
+  driver_cmd=("$(installed emv_plant driver_node)" "${driver_args[@]}")
+  start driver emv_plant guard --stall-limit 0.5 "${driver_cmd[@]}"
 else
   start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
 fi
@@ -180,6 +187,11 @@ done
 stop_all
 trap - INT TERM
 set -e
+pwm_status=0
+if [ $driver = true ]; then   # after any end (the guard's included): no coil left on
+  pwm=$("$(installed emv_plant guard)" --verify "${driver_cmd[@]}" 2>&1) || pwm_status=$?
+  echo "run_testbench: $pwm"
+fi
 
 if [ ! -f "$out/bag/metadata.yaml" ]; then
   echo "run_testbench: no complete bag in $out/bag, see $out/logs/recorder.log" >&2
@@ -189,6 +201,7 @@ echo "run_testbench: analysing $out/bag"
 analyze_status=0
 "$root/ros2_ws/install/emv_bringup/lib/emv_bringup/analyze" "$out/bag" --out "$out" \
   --model "$model" --controller "$controller" || analyze_status=$?
+[ $pwm_status -ne 0 ] && exit $pwm_status
 [ $interrupted -eq 1 ] && exit 130
 [ $status -ne 0 ] && exit $status
 exit $analyze_status

@@ -1,0 +1,269 @@
+"""The guard's targets on the fake device (issue 18), with the real
+driver_node: 20 SIGKILLs of the driver while a coil is energized (hold,
+preset, feedback) disable every PWM channel within 20 ms (p99), and the
+fake's coil currents then decay; a stalled sampling loop (SIGSTOP) is caught
+within 3 sample periods + 10 ms; no channel is enabled after any end of
+``run_testbench.sh --driver``: Ctrl-C, SIGTERM, a driver crash, a guard crash.
+
+Latency = the ``enable`` file's modification time (written by the guard)
+minus the instant of the signal, both on the system's real-time clock, so
+this test's own scheduling under load does not enter the figure.
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from std_msgs.msg import Float64MultiArray
+
+from emv_plant.calibration import load_calibration
+from emv_plant.contract import EMV_QOS, VOLTAGE_COMMAND
+from emv_plant.fake_device import READY
+from emv_plant.guard import EXIT, STALL_MARGIN
+from emv_plant.iio import SysfsAdc
+from emv_plant.sysfs import read_attr
+from test_driver_node import CAL, PWM
+
+pytestmark = pytest.mark.slow
+
+T = 0.002    # s, the bench's sample time
+# (u_l, u_u) V; what the outputs show: duty of pwm0, pwm1 (ns), the lower line;
+# (coil, current) the fake's ADC shows once it has integrated the voltage
+PHASES = {'hold': ((0.0, 1.9), (0, 528), '0', (1, 0.2)),        # posflux holds at 1.91 V
+          'preset': ((180.0, 0.0), (50000, 0), '0', (0, 0.5)),  # a pulse at full supply
+          'feedback': ((-60.0, 30.0), (16667, 8333), '1', (0, -0.5))}   # H-bridge reversed
+KILLS = 20
+STOPS = 5
+
+
+@pytest.fixture
+def fake(tmp_path):
+    """fake_device (peterson2006, direction lines 0 and 1) on a tmpfs tree."""
+    base = '/dev/shm' if os.path.isdir('/dev/shm') else str(tmp_path)
+    root = os.path.join(base, f'emv-guard-{os.getpid()}')
+    proc = subprocess.Popen([sys.executable, '-m', 'emv_plant.fake_device', '--root', root,
+                             '--calibration', CAL, '--model', 'peterson2006',
+                             '--direction-lines', '0', '1'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    end = time.monotonic() + 30
+    while not os.path.exists(f'{root}/{READY}') and time.monotonic() < end:
+        time.sleep(0.02)
+    yield root
+    proc.send_signal(signal.SIGINT)
+    proc.communicate(timeout=20)
+    subprocess.run(['rm', '-rf', root], check=False)
+
+
+def guarded_driver(root, domain):
+    """guard -- driver_node on the fake tree: the bench's parameters, a watchdog
+    and a current limit that leave the commanded coil on until the kill."""
+    return subprocess.Popen(
+        [sys.executable, '-m', 'emv_plant.guard', '--', sys.executable, '-m',
+         'emv_plant.driver_node', '--ros-args', '-p', f'root:={root}',
+         '-p', f'calibration_file:={CAL}', '-p', 'model:=peterson2006',
+         '-p', f'sample_time:={T}', '-p', 'direction:=sysfs', '-p', 'current_limit:=1000.0',
+         '-p', 'watchdog_timeout:=10.0'],
+        env=dict(os.environ, ROS_DOMAIN_ID=str(domain)), stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+
+
+def outputs(root):
+    """Duty (ns) of each enabled channel (None: disabled, '': being written)
+    and the lower coil's direction line ('' before it is exported)."""
+    def read(path):   # not exported yet: ''
+        return read_attr(f'{root}/{path}') if os.path.exists(f'{root}/{path}') else ''
+
+    def duty(ch):
+        if read(f'{PWM}/pwm{ch}/enable') != '1':
+            return None
+        text = read(f'{PWM}/pwm{ch}/duty_cycle')
+        return int(text) if text else ''
+    return (duty(0), duty(1)), read('sys/class/gpio/gpio0/value')
+
+
+def currents(root, cal):
+    """(i_l, i_u) A as the fake's ADC files say."""
+    v = SysfsAdc(root, [(cal[q].device, cal[q].channel) for q in ('current_l', 'current_u')])
+    return tuple(cal[q].calibration(x) for q, x in zip(('current_l', 'current_u'), v.read()))
+
+
+def decay(root, cal, timeout=2.0):
+    """Coil currents every 20 ms from now until both are below 5 % of their
+    peak (or 50 mA): ``[(t, i_l, i_u), ...]``, t from the first.  (With the
+    coils off the flux only falls, but the current follows the gap too,
+    i = flux (k_b + gap) / k_a: it rises while a coil's gap opens.)"""
+    t0 = time.monotonic()
+    trace = [(0.0, *currents(root, cal))]
+
+    def decayed():
+        peaks = [max(abs(x[k]) for x in trace) for k in (1, 2)]
+        return all(abs(trace[-1][k]) <= max(0.05 * peak, 0.05) for k, peak in zip((1, 2), peaks))
+    while not decayed() and trace[-1][0] < timeout:
+        time.sleep(0.02)
+        trace.append((time.monotonic() - t0, *currents(root, cal)))
+    return trace
+
+
+def disabled_at(root):
+    """Real-time instant (ns) both channels were last written disabled, or None."""
+    paths = [f'{root}/{PWM}/pwm{ch}/enable' for ch in (0, 1)]
+    if any(read_attr(p) != '0' for p in paths):
+        return None
+    return max(os.stat(p).st_mtime_ns for p in paths)
+
+
+@pytest.fixture
+def commands(ros_context):
+    """``(domain, context)`` for :func:`energize`'s command publishers."""
+    return ros_context.get_domain_id(), ros_context
+
+
+def energize(root, commands, phase, timeout=60.0):
+    """A guarded driver with ``phase``'s command applied; returns the guard's
+    process.  The command is for sample 0, sent until the outputs show it
+    (the driver rejects it until it has measured sample 0, and applies it late
+    after that), by a publisher that is all this test runs of ROS: a reader
+    of the per-sample measurements would load the machine and slow the
+    driver's publish."""
+    domain, ctx = commands
+    proc = guarded_driver(root, domain)
+    u, duty, line, _ = PHASES[phase]
+
+    def applied():   # the duty to within the supply's ADC rounding
+        pwm, value = outputs(root)
+        return value == line and all(isinstance(a, int) and abs(a - b) <= 3
+                                     for a, b in zip(pwm, duty))
+    node = rclpy.create_node('guard_targets', context=ctx)
+    try:
+        pub = node.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
+        end = time.monotonic() + timeout
+        while not applied():
+            assert proc.poll() is None, proc.communicate()[0]
+            if time.monotonic() > end:
+                proc.send_signal(signal.SIGINT)
+                raise AssertionError(f'{phase}: outputs {outputs(root)}, not {duty}, {line} '
+                                     f'{timeout} s after the start; {proc.communicate()[0]}')
+            pub.publish(VOLTAGE_COMMAND.pack((0.0, *u)))
+            time.sleep(0.05)
+    finally:
+        node.destroy_node()
+    return proc
+
+
+def driver_pid(guard):
+    pids = subprocess.run(['pgrep', '-P', str(guard.pid)], capture_output=True, text=True)
+    return int(pids.stdout.split()[0])
+
+
+def percentile(xs, q):
+    ranked = sorted(xs)
+    return ranked[min(len(ranked) - 1, int(q * len(ranked)))]
+
+
+def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands):
+    cal = load_calibration(CAL)
+    rng = random.Random(18)
+    latencies, decays = [], []
+    for k in range(KILLS):
+        phase = list(PHASES)[k % len(PHASES)]
+        proc = energize(fake, commands, phase)
+        coil, current = PHASES[phase][3]
+        end = time.monotonic() + 10   # the fake lags the outputs when the machine is loaded
+        while currents(fake, cal)[coil] / current < 1.0 and time.monotonic() < end:
+            time.sleep(0.005)
+        time.sleep(rng.uniform(0.0, 0.01 if phase == 'preset' else 0.05))
+        before = currents(fake, cal)
+        assert before[coil] / current >= 1.0, (phase, before)
+        pid = driver_pid(proc)
+        t_kill = time.time_ns()
+        os.kill(pid, signal.SIGKILL)
+        out = proc.communicate(timeout=30)[0]
+        assert proc.returncode == EXIT['driver_killed'], out
+        assert 'GUARD TRIP driver_killed' in out and 'SIGKILL' in out, out
+        assert outputs(fake) == ((None, None), '0')
+        latencies.append((disabled_at(fake) - t_kill) * 1e-9)
+        trace = decay(fake, cal)
+        decays.append((phase, trace))
+        peak = [max((x[j] for x in trace), key=abs) for j in (1, 2)]
+        print(f'kill {k} ({phase}): safe state after {latencies[-1] * 1e3:.2f} ms; coil '
+              f'currents {before[0]:+.3f} / {before[1]:+.3f} A at the kill, peak '
+              f'{peak[0]:+.3f} / {peak[1]:+.3f} A, {trace[-1][1]:+.3f} / {trace[-1][2]:+.3f} A '
+              f'{trace[-1][0]:.2f} s later')
+    p50, p99 = percentile(latencies, 0.5), percentile(latencies, 0.99)
+    print(f'{KILLS} kills: latency p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms, max '
+          f'{max(latencies) * 1e3:.2f} ms; load {os.getloadavg()}')
+    assert p99 <= 0.020
+    for phase, trace in decays:   # to 5 % of the peak within 2 s
+        assert trace[-1][0] < 2.0, (phase, trace)
+
+
+def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, commands):
+    limit = 3 * T + 0.010
+    detections = []
+    for k in range(STOPS):
+        proc = energize(fake, commands, 'hold')
+        time.sleep(0.05)
+        pid = driver_pid(proc)
+        t_stop = time.time_ns()
+        os.kill(pid, signal.SIGSTOP)
+        out = proc.communicate(timeout=30)[0]
+        assert proc.returncode == EXIT['heartbeat_stalled'], out
+        assert 'GUARD TRIP heartbeat_stalled' in out, out
+        assert outputs(fake) == ((None, None), '0')
+        detections.append((disabled_at(fake) - t_stop) * 1e-9)
+        print(f'stop {k}: safe state {detections[-1] * 1e3:.2f} ms after SIGSTOP')
+    print(f'{STOPS} stops: detection max {max(detections) * 1e3:.2f} ms (limit '
+          f'{(3 * T + STALL_MARGIN) * 1e3:.1f} ms, target {limit * 1e3:.1f} ms); load '
+          f'{os.getloadavg()}')
+    assert max(detections) <= limit
+
+
+def _children(pid, pattern):
+    found = subprocess.run(['pgrep', '-P', str(pid), '-f', pattern], capture_output=True,
+                           text=True).stdout.split()
+    return int(found[0]) if found else None
+
+
+@pytest.mark.parametrize('end, code', [('ctrl-c', 130), ('sigterm', 130), ('driver crash', 1),
+                                       ('guard crash', 1)])
+def test_no_channel_is_enabled_after_any_end_of_run_testbench(tmp_path, ros_domain, end, code):
+    """run_testbench.sh --driver --fake-device, ended once a coil is on."""
+    root = f'/dev/shm/emv-guard-run-{os.getpid()}' if os.path.isdir('/dev/shm') else \
+        str(tmp_path / 'tree')
+    script = os.path.join(os.path.dirname(__file__), '..', 'scripts', 'run_testbench.sh')
+    proc = subprocess.Popen(['bash', script, '--driver', '--fake-device', '--sysfs-root', root,
+                             '--model', 'peterson2006', '--controller', 'posflux', '--no-ilc',
+                             '--cycles', '400', '--out', str(tmp_path / 'run')],
+                            env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain)),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        enable = f'{root}/{PWM}/pwm1/enable'
+        deadline = time.monotonic() + 120
+        while not (os.path.exists(enable) and read_attr(enable) == '1'):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[0]
+            time.sleep(0.05)
+        guard = _children(proc.pid, 'lib/emv_plant/guard')
+        if end == 'ctrl-c':
+            os.killpg(proc.pid, signal.SIGINT)   # what a terminal's Ctrl-C sends
+        elif end == 'sigterm':
+            proc.send_signal(signal.SIGTERM)
+        else:
+            os.kill(_children(guard, 'driver_node') if end == 'driver crash' else guard,
+                    signal.SIGKILL)
+        out = proc.communicate(timeout=120)[0]
+        enabled = [read_attr(f'{root}/{PWM}/pwm{ch}/enable') for ch in (0, 1)]
+    finally:
+        subprocess.run(['rm', '-rf', root], check=False)
+    assert proc.returncode == code, out
+    assert f'run_testbench: guard: pwmchip0 pwm0, pwm1 disabled under {root}' in out, out
+    assert enabled == ['0', '0']
+    log = (tmp_path / 'run' / 'logs' / 'driver.log').read_text()
+    assert {'driver crash': 'GUARD TRIP driver_killed: driver_node',
+            'guard crash': 'SAFETY TRIP guard_lost: the guard has died'}.get(
+                end, 'exited 0; pwmchip0 pwm0, pwm1 disabled') in log, log
