@@ -140,9 +140,10 @@ elif [ $driver = true ]; then   # real time: every node at the driver's sample p
   [ -n "$sysfs_root" ] && driver_args+=(-p "root:=$sysfs_root")
   # the guard (README, Safety) runs the driver as its child, reads its outputs from these
   # arguments, and switches them off when the driver dies or its sampling loop stalls;
-  # driver_node's loop blocks up to 0.34 s in a FastDDS publish while nodes are discovered
+  # driver_node's loop blocks up to 0.4 s in a FastDDS publish while nodes are discovered;
+  # the driver keeps its scheduling (at SCHED_FIFO it took the controller's CPU here)
   driver_cmd=("$(installed emv_plant driver_node)" "${driver_args[@]}")
-  start driver emv_plant guard --stall-limit 0.5 "${driver_cmd[@]}"
+  start driver emv_plant guard --stall-limit 0.5 --driver-priority 0 "${driver_cmd[@]}"
 else
   start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
 fi
