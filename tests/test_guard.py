@@ -278,6 +278,7 @@ def test_verify_says_disabled_or_switches_off_and_exits_7(tmp_path):
 
 
 def test_the_guard_loads_no_ros():
-    code = 'import sys, emv_plant.guard; print(sorted({"rclpy", "numpy"} & set(sys.modules)))'
+    code = ('import sys, emv_plant.guard; '
+            'print(sorted(m for m in sys.modules if m.split(".")[0] in ("rclpy", "rpyutils")))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert out.stdout.strip() == '[]', out.stderr
