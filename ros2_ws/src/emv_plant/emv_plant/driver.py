@@ -1,10 +1,11 @@
 """The real bench behind driver_node, free of ROS: PWM outputs, IIO inputs,
 calibration, flux reconstruction and the safety layer, on the wall clock.
 
-Per sample (:meth:`Driver.tick`): read the ADC channels, calibrate, check the
-safety limits, re-apply the held command with the newly measured supply, and
-return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of CONTRACT.md
-(``t = n * sample_time``; NaN for flux that is not measured).  The caller
+Per sample (:meth:`Driver.tick`): beat the guard's heartbeat and toggle the
+heartbeat line (each if there is one), read the ADC channels, calibrate,
+check the safety limits, re-apply the held command with the newly measured
+supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
+CONTRACT.md (``t = n * sample_time``; NaN for flux that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -15,75 +16,23 @@ as 0 V (counted).
 """
 
 import math
-import os
 from collections import Counter, deque
 
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
-from emv_plant.gpio import BACKENDS, make_line
+from emv_plant.driver_parameters import FLUX_SOURCES, PARAMETERS
+from emv_plant.gpio import make_line
+from emv_plant.heartbeat import GuardLost
 from emv_plant.iio import BufferedAdc, SysfsAdc
 from emv_plant.models import MODELS, make_model
-from emv_plant.parameters import ParameterError, Spec, check_specs, finite, one_of
+from emv_plant.parameters import ParameterError, check_specs
 from emv_plant.plant import Rejected, check_command
-from emv_plant.pwm import POLARITIES, PwmChannel
-from emv_plant.safety import Safety
+from emv_plant.pwm import PwmChannel
+from emv_plant.safety import Safety, attempt
 from emv_plant.sysfs import write_attr
 
 __all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'Timing', 'check']
 
-FLUX_SOURCES = ('reconstructed', 'search_coil', 'none')
 _LATENCY_WINDOW = 256   # samples a command may lag its measurement and still be timed
-
-
-def _int_in(lo, hi):
-    return lambda x: type(x) is int and lo <= x <= hi
-
-
-PARAMETERS = (
-    Spec('root', '/', 'an existing folder', lambda x: isinstance(x, str) and os.path.isdir(x),
-         'prefix of /sys and /dev (a fake tree in tests)'),
-    Spec('calibration_file', '', 'path of a calibration YAML',
-         lambda x: isinstance(x, str) and x != '', 'ADC channels and their calibration'),
-    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
-         'actuator model: flux map (seed 002 Eq. 19 / seed 003 Eq. 20) and default supply'),
-    Spec('sample_time', 1.0e-3, '[1e-4, 0.01] s', finite(1.0e-4, 0.01),
-         'period of the measurement timer (wall clock)'),
-    Spec('mode', 'realtime', 'realtime', one_of('realtime'),
-         'a driver runs on the wall clock only'),
-    Spec('adc', 'sysfs', 'sysfs | buffered', one_of('sysfs', 'buffered'),
-         'IIO access: in_voltageY_raw per sample, or the /dev/iio:deviceX buffer'),
-    Spec('adc_buffer_length', 64, 'integer in [2, 65536]', _int_in(2, 65536),
-         'buffered: scans the kernel buffer holds'),
-    Spec('pwm_chip', 0, 'integer >= 0', _int_in(0, 1 << 16), 'pwmchipN'),
-    Spec('pwm_channel_l', 0, 'integer >= 0', _int_in(0, 1 << 16), 'PWM channel of the lower coil'),
-    Spec('pwm_channel_u', 1, 'integer >= 0', _int_in(0, 1 << 16), 'PWM channel of the upper coil'),
-    Spec('pwm_period', 50000, 'integer in [100, 1e9] ns', _int_in(100, 10 ** 9),
-         'PWM period (ns); 50000 = 20 kHz'),
-    Spec('pwm_polarity', 'normal', ' | '.join(POLARITIES), one_of(*POLARITIES),
-         'PWM output polarity'),
-    Spec('max_duty', 1.0, '[0, 1]', finite(0.0, 1.0), 'duty cycles are clipped to this'),
-    Spec('direction', 'none', ' | '.join(BACKENDS), one_of(*BACKENDS),
-         'H-bridge direction lines: none (negative commands give 0 V), sysfs GPIO, gpiod'),
-    Spec('direction_line_l', 0, 'integer >= 0', _int_in(0, 1 << 16),
-         'GPIO line: lower coil negative'),
-    Spec('direction_line_u', 1, 'integer >= 0', _int_in(0, 1 << 16),
-         'GPIO line: upper coil negative'),
-    Spec('gpio_chip', '/dev/gpiochip0', 'a /dev path', lambda x: isinstance(x, str) and x != '',
-         'gpiod: the GPIO character device (below root)'),
-    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
-         finite(0.0, 1000.0), 'nominal supply: duty reference when no supply channel'),
-    Spec('voltage_limit', 0.0, '[0, 1000] V, 0 = supply_voltage', finite(0.0, 1000.0),
-         'hard limit of the applied command'),
-    Spec('current_limit', 10.0, '(0, 1000] A', finite(0.0, 1000.0, lo_open=True),
-         'measured coil current beyond this: coils off, latched'),
-    Spec('watchdog_timeout', 0.05, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
-         'no valid command for this long: coils off until the next one'),
-    Spec('supply_min', 0.0, '[0, 1000] V, 0 = half the supply_voltage', finite(0.0, 1000.0),
-         'measured supply below this: coils off'),
-    Spec('flux_source', 'reconstructed', ' | '.join(FLUX_SOURCES), one_of(*FLUX_SOURCES),
-         'phi_l, phi_u: from current and position, search-coil channels, or NaN'),
-    Spec('export_timeout', 2.0, '(0, 60] s', finite(0.0, 60.0, lo_open=True),
-         'wait this long for udev after exporting a PWM channel or GPIO line'),
-)
 
 
 def check(values):
@@ -111,6 +60,10 @@ def check(values):
     if p['pwm_channel_l'] == p['pwm_channel_u']:
         raise ParameterError(f"parameter 'pwm_channel_u' = {p['pwm_channel_u']} is invalid: "
                              'the same channel as pwm_channel_l')
+    if p['heartbeat_gpio'] == p['direction'] != 'none' and \
+            p['heartbeat_line'] in (p['direction_line_l'], p['direction_line_u']):
+        raise ParameterError(f"parameter 'heartbeat_line' = {p['heartbeat_line']} is invalid: "
+                             'a direction line')
     p['calibration'] = cal
     return p
 
@@ -168,10 +121,11 @@ class Driver:
     """PWM + IIO + safety of one actuator, built from :func:`check`'ed parameters.
 
     ``write(path, value)`` writes every sysfs attribute (tests record it);
-    ``log(line)`` receives each safety trip.
+    ``log(line)`` receives each safety trip; ``link`` is the heartbeat to the
+    guard (:class:`emv_plant.heartbeat.Link`), beaten every sample, or None.
     """
 
-    def __init__(self, p, write=write_attr, log=print):
+    def __init__(self, p, write=write_attr, log=print, link=None):
         self.p = p
         self.sample_time = p['sample_time']
         self.model = make_model(p['model'])
@@ -193,6 +147,8 @@ class Driver:
         self.supply = p['supply_voltage']
         self.coils = []
         self.adc = None
+        self.beacon = None          # heartbeat GPIO line for a hardware watchdog
+        self.link = link
         try:
             if p['adc'] == 'buffered':
                 self.adc = BufferedAdc(p['root'], channels[0][0], [c for _, c in channels],
@@ -207,6 +163,8 @@ class Driver:
                 self.coils[-1].line = make_line(p['direction'], p['root'], p['gpio_chip'],
                                                 p[f'direction_line_{side}'], write,
                                                 p['export_timeout'])
+            self.beacon = make_line(p['heartbeat_gpio'], p['root'], p['gpio_chip'],
+                                    p['heartbeat_line'], write, p['export_timeout'])
         except BaseException:
             self.close()
             raise
@@ -229,6 +187,14 @@ class Driver:
         return self._guard(self._tick, now)
 
     def _tick(self, now):
+        if self.link is not None:
+            try:
+                self.link.beat()
+            except GuardLost as err:   # latched: _guard switches off, the node stops
+                self.safety.trip('guard_lost', str(err))
+                raise
+        if self.beacon is not None:
+            self.beacon.set(not self.beacon.active)
         volts = self.adc.read()
         if volts is None:
             self.counts['adc_no_data'] += 1
@@ -312,16 +278,13 @@ class Driver:
             coil.off()
 
     def close(self):
-        """Safe state, then release the lines and the ADC (every step tried)."""
-        errors = []
-        for step in [c.off for c in self.coils] + \
-                [c.line.release for c in self.coils if c.line is not None] + \
-                ([self.adc.close] if self.adc is not None else []):
-            try:
-                step()
-            except Exception as err:   # keep going: the other coil must still go off
-                errors.append(f'{type(err).__name__}: {err}')
-        return errors
+        """Safe state, then release the lines and the ADC, then close the guard's
+        heartbeat (its end tells the guard the loop stopped on purpose); every
+        step is tried.  Returns the errors."""
+        lines = [line for line in [c.line for c in self.coils] + [self.beacon]
+                 if line is not None]
+        return attempt([c.off for c in self.coils] + [line.release for line in lines] +
+                       [x.close for x in (self.adc, self.link) if x is not None])
 
     def status(self):
         """Counters for logs and diagnostics: flat, except ``rejected`` and
