@@ -17,6 +17,11 @@ usage: scripts/run_testbench.sh [options]
   --gas-force-max F     the peak stops growing at F newtons (default 20)
   --gas-force-sign +|-  + opposes the opening (default), - aids it
   --noise on|off        seed 000 sensor noise (default off)
+  --plant-scale N=V     the plant deviates from the design model: N is mass, damping,
+                        stiffness, resistance or inductance, V its factor (repeatable;
+                        the controllers never see it)
+  --resistance-drift P  coil heating: the resistance grows by P % over the run (spread
+                        linearly over about 12 ms of plant time per cycle)
   --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
   --driver              the hardware driver_node (real time) instead of the simulator,
                         started by its guard; its parameters: emv_plant's config/driver.yaml;
@@ -33,7 +38,8 @@ EOF
 }
 
 cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 ramp_max=20.0 sign=1.0 noise=false out=""
-driver=false fake=false sysfs_root="" sample_time=0.002 composed=false
+driver=false fake=false sysfs_root="" sample_time=0.002 composed=false drift=0
+plant_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --cycles) cycles=$2; shift 2;;
@@ -53,6 +59,12 @@ while [ $# -gt 0 ]; do
     --fake-device) fake=true; shift;;
     --sysfs-root) sysfs_root=$2; shift 2;;
     --sample-time) sample_time=$2; shift 2;;
+    --plant-scale) case "$2" in
+                     mass=*|damping=*|stiffness=*|resistance=*|inductance=*)
+                       plant_args+=(-p "${2%%=*}_scale:=${2#*=}");;
+                     *) echo "run_testbench: --plant-scale takes NAME=VALUE, NAME one of mass damping stiffness resistance inductance" >&2; exit 2;;
+                   esac; shift 2;;
+    --resistance-drift) drift=$2; shift 2;;
     -h|--help) usage; exit 0;;
     *) echo "run_testbench: unknown option $1" >&2; usage >&2; exit 2;;
   esac
@@ -62,6 +74,10 @@ case "$ramp" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-ramp takes newton
 [[ "$ramp" == *.* ]] || ramp="$ramp.0"
 case "$ramp_max" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-max takes newtons >= 0" >&2; exit 2;; esac
 [[ "$ramp_max" == *.* ]] || ramp_max="$ramp_max.0"
+case "$drift" in ''|*[!0-9.-]*) echo "run_testbench: --resistance-drift takes a percentage" >&2; exit 2;; esac
+# % over the whole run as % per second of plant time: a cycle takes about 12 ms of
+# plant time (200 lqr cycles on hoffmann2003: 2.26 s); the summary records the outcome
+plant_args+=(-p "resistance_drift:=$(awk -v p="$drift" -v n="$cycles" 'BEGIN { printf "%.6g", p / (n * 0.012) }')")
 if [ $driver = true ] && [ $composed = true ]; then
   echo "run_testbench: --composed runs the simulator; not with --driver" >&2; exit 2
 fi
@@ -121,7 +137,7 @@ plant=plant timing=() watched=(plant controller recorder)
 if [ $composed = true ]; then   # one process, logged as the supervisor (it ends the run)
   watched=(recorder)
   start supervisor emv_bringup composed --ros-args --params-file "$config" \
-    -p "sensor_noise:=$noise" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
+    -p "sensor_noise:=$noise" "${plant_args[@]}" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
     -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
 elif [ $driver = true ]; then   # real time: every node at the driver's sample period
   plant=driver
@@ -151,7 +167,8 @@ elif [ $driver = true ]; then   # real time: every node at the driver's sample p
   driver_cmd=("$(installed emv_plant driver_node)" "${driver_args[@]}")
   start driver emv_plant guard --stall-limit 0.5 --driver-priority 0 "${driver_cmd[@]}"
 else
-  start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise"
+  start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise" \
+    "${plant_args[@]}"
 fi
 if [ $composed = false ]; then
   # in real time a controller withholding its answers between events would trip the watchdog

@@ -19,27 +19,28 @@ from rosbags.typesys import Stores, get_typestore
 
 from emv_controller.base import seat_of
 from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
-from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
-                                PLANT_CONTACT, PLANT_TRUTH)
+from emv_plant.contract import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
+                                MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_plant.models import make_model
 
 __all__ = ['Run', 'load', 'summarise', 'write_outputs']
 
-#: what a bag holds for analysis
+#: what a bag holds for analysis; ``plant``: the plant node's ready summary (its
+#: deviation from the design model among it) and its last reported resistance factor
 Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
-                       'measured')
+                       'measured plant')
 
 
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
     records, contacts, truth, live, ffs, measured = [], [], [], [], [], []
-    counts = {}
+    counts, plant = {}, {}
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         topics = [EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
-                  CYCLE_METRICS.topic, FEEDFORWARD.topic]
+                  CYCLE_METRICS.topic, FEEDFORWARD.topic, READY, DIAGNOSTICS]
         if PLANT_TRUTH.topic not in counts:      # hardware: the sensors' view instead
             topics.append(MEASUREMENT.topic)
         wanted = [c for c in reader.connections if c.topic in topics]
@@ -57,6 +58,15 @@ def load(bag):
             elif conn.topic == MEASUREMENT.topic:
                 d = msg.data
                 measured.append((float(d[MEASUREMENT.i_t]), float(d[MEASUREMENT.i_y])))
+            elif conn.topic == READY:
+                if msg.name == 'plant_node':
+                    plant.update({kv.key: kv.value for kv in msg.values})
+            elif conn.topic == DIAGNOSTICS:
+                for status in msg.status:
+                    if status.hardware_id == 'plant_node':
+                        values = {kv.key: kv.value for kv in status.values}
+                        if 'resistance_factor' in values:
+                            plant['resistance_factor_end'] = values['resistance_factor']
             elif conn.topic == FEEDFORWARD.topic:
                 header, u_pre, y_r = FEEDFORWARD.unpack(msg)
                 ffs.append((header, [float(u) for (u,) in u_pre], [float(y) for (y,) in y_r]))
@@ -69,7 +79,7 @@ def load(bag):
     rows = next((rows for _, rows in records if len(rows) > 1), None)
     t = EVENT_RECORD.samples.i_t
     sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
-    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant)
 
 
 def summarise(run, model='', controller=''):
@@ -90,7 +100,7 @@ def summarise(run, model='', controller=''):
         cycles.append(m)
     soft = [abs(c['contact_velocity']) for c in cycles if c['contact_velocity'] is not None]
     return {
-        'model': model, 'controller': controller, 'cycles': cycles,
+        'model': model, 'controller': controller, 'plant': run.plant, 'cycles': cycles,
         'landed': sum(c['landed'] for c in cycles), 'missed': sum(not c['landed'] for c in cycles),
         'last_contact_velocity': cycles[-1]['contact_velocity'] if cycles else None,
         'median_abs_contact_velocity': sorted(soft)[len(soft) // 2] if soft else None,

@@ -17,7 +17,7 @@ def main(argv=None):
     ap.add_argument('--out', help='output folder (default: the bag\'s parent)')
     ap.add_argument('--model', default='', help='model name for summary.json')
     ap.add_argument('--controller', default='', help='controller name for summary.json')
-    ap.add_argument('--cycles', default='1,3,5,20', help='cycles to plot in detail')
+    ap.add_argument('--cycles', default='0,2,4,19', help='cycles to plot in detail')
     ap.add_argument('--quiet', action='store_true', help='no per-cycle table')
     a = ap.parse_args(argv)
     bag = Path(a.bag)

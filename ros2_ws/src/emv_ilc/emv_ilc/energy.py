@@ -94,6 +94,8 @@ class EnergyLoop:
     drift : float
         Standard deviation (V per event) of the boundary's random walk: how
         fast conditions may change (a gas force growing, a coil warming).
+    v_start : float
+        Impact velocity (m/s) of the first level on the design model.
     jump : float, optional
         First step (V) above a late or short event's level without a bracket;
         default four times the target's margin ``v_target^2 / c``.  It becomes
@@ -103,9 +105,10 @@ class EnergyLoop:
     """
 
     def __init__(self, calibration, v_target=0.03, supply=200.0, drift=0.05, jump=None,
-                 memory=20):
+                 memory=20, v_start=0.2):
         self.cal = calibration
         self.v_target = float(v_target)
+        self.v_start = float(v_start)
         self.supply = float(supply)
         self.q = float(drift) ** 2
         c = calibration.c
@@ -116,9 +119,13 @@ class EnergyLoop:
         self.reset()
 
     def reset(self):
-        """Back to the calibration."""
-        self.u_star = self.cal.u_star
-        self.p = self.r + self.q
+        """Back to the calibration: the first level lands at ``v_start`` on the
+        design model, so a plant that takes more energy (heavier, more damped)
+        still lands rather than falls short, which a miss on seed 000's
+        actuator can cost the run."""
+        start = max(self.v_start, self.v_target) ** 2 / self.cal.c
+        self.u_star = self.cal.u_star + start - self.margin
+        self.p = start ** 2 + self.r + self.q
         self.jump = self.jump0
         self.lo = self.hi = None       # (level, age) of the bracket ends
         self._short_from = None        # boundary estimate before a run of late/short events

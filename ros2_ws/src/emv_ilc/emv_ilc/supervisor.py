@@ -12,7 +12,7 @@ the supply is never released.
 
 import math
 
-from emv_ilc.metrics import event_metrics, leave_time
+from emv_ilc.metrics import H, event_metrics, leave_time
 
 __all__ = ['Supervisor']
 
@@ -113,6 +113,9 @@ class Supervisor:
             m['ilc'] = learner.update(header, rows, m)
         self.results.append(m)
         self._advance(event)
+        if int(header[H.i_seat]) == self.next_event:
+            # a miss caught on the seat it left: that direction again
+            self.next_event = -self.next_event
         return m
 
     def state(self):

@@ -8,6 +8,7 @@ import math
 from collections import namedtuple
 
 from emv_plant.models import MODELS
+from emv_plant.models.base import SCALE_NAMES
 from emv_plant.sensors import FLUX_SOURCES
 
 __all__ = ['PARAMETERS', 'ParameterError', 'Spec', 'check', 'check_one', 'check_specs',
@@ -70,6 +71,12 @@ PARAMETERS = (
     Spec('current_lsb', 0.0, '[0, 1] A', finite(0.0, 1.0), 'current ADC resolution (0 = off)'),
     Spec('pwm_bits', 0, '[0, 24]', lambda x: type(x) is int and 0 <= x <= 24,
          'PWM duty resolution in bits per polarity (0 = ideal)'),
+    *(Spec(f'{name}_scale', 1.0, '[0.1, 10]', finite(0.1, 10.0),
+           f'the plant\'s {name} over the design model\'s (controllers never see it)')
+      for name in SCALE_NAMES),
+    Spec('resistance_drift', 0.0, '[-1000, 1000] % per second', finite(-1000.0, 1000.0),
+         'coil heating: the coil resistance changes linearly with plant time (a short '
+         'lock-step run spreads a warm-up over little plant time)'),
     Spec('republish_period', 0.2, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
          'lockstep: re-publish the current sample when no command came for this long'),
     Spec('command_timeout', 0.05, '(0, 60] s (wall clock)', finite(0.0, 60.0, lo_open=True),

@@ -7,6 +7,7 @@ from collections import Counter
 
 from emv_plant.actuator import Actuator
 from emv_plant.models import make_model
+from emv_plant.models.base import SCALE_NAMES
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
 
@@ -35,7 +36,11 @@ class Plant:
 
     def __init__(self, p):
         options = {'eddy_currents': True} if p['eddy_currents'] else {}
-        self.model = make_model(p['model'], **options)
+        self.model = make_model(p['model'], **options).scaled(
+            **{name: p[f'{name}_scale'] for name in SCALE_NAMES})
+        # coil heating: the resistance attributes at t = 0 and their growth (1/s)
+        self._resistance = {a: getattr(self.model, a) for a in self.model.scales['resistance']}
+        self._drift = p['resistance_drift'] / 100.0
         self.sim = Simulator(self.model, p['sample_time'], p['initial_state'],
                              p['initial_hold_voltage'], p['gas_force_peak'], p['restitution'])
         self.actuator = Actuator(p['supply_voltage'], p['pwm_bits'])
@@ -115,7 +120,15 @@ class Plant:
         """Real time: integrate one sample with the held command."""
         return self._step()
 
+    def resistance_factor(self):
+        """The coil resistance now over its value at t = 0 (``resistance_drift``)."""
+        return 1.0 + self._drift * self.sim.t
+
     def _step(self):
+        if self._drift:
+            factor = self.resistance_factor()
+            for attr, r0 in self._resistance.items():
+                setattr(self.model, attr, r0 * factor)
         contacts = self.sim.step(*self.held)
         self.contacts += len(contacts)
         return contacts
@@ -125,4 +138,5 @@ class Plant:
         return {'sample': self.sim.n, 'contacts': self.contacts,
                 'rejected': dict(self.rejected), 'duplicates': self.duplicates, 'late': self.late,
                 'watchdog_trips': self.watchdog_trips,
-                'clipped': self.actuator.clipped, 'stiff_samples': self.sim.stiff_samples}
+                'clipped': self.actuator.clipped, 'stiff_samples': self.sim.stiff_samples,
+                'resistance_factor': self.resistance_factor()}

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.models.base import SCALE_NAMES
 from emv_plant.lockstep import ArrayPublisher, ClockPublisher, array_subscription
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
@@ -67,7 +68,9 @@ class PlantNode(Node):
         self._publish_sample()
         announce_ready(self, model=self.params['model'], sample_time=self.params['sample_time'],
                        mode=self.params['mode'], supply_voltage=self.params['supply_voltage'],
-                       sensor_noise=self.params['sensor_noise'])
+                       sensor_noise=self.params['sensor_noise'],
+                       resistance_drift=self.params['resistance_drift'],
+                       **{f'{n}_scale': self.params[f'{n}_scale'] for n in SCALE_NAMES})
 
     # -- wire -> plant --------------------------------------------------------
 

@@ -8,11 +8,14 @@ boundary.  States are plain float sequences ``(y, v, phi_l, phi_u, ...)``:
 numpy on a 4-element state costs ten times more than floats on the hot path.
 """
 
+import copy
 import math
 
-from scipy.optimize import brentq
+__all__ = ['SCALE_NAMES', 'ActuatorModel', 'ModelParameterError']
 
-__all__ = ['ActuatorModel', 'ModelParameterError']
+#: the physical parameters a plant may deviate from its design in, by name
+#: (plant_node's ``<name>_scale``)
+SCALE_NAMES = ('mass', 'damping', 'stiffness', 'resistance', 'inductance')
 
 #: coil current (A) below which flux and current carry no gap information
 SELF_SENSING_MIN_CURRENT = 1.0e-6
@@ -46,6 +49,8 @@ class ActuatorModel:
     #: fastest time constant the explicit integrator must resolve (s);
     #: the simulator picks its substep from it
     fastest_time_constant = 1.0e-3
+    #: scale name (:data:`SCALE_NAMES`) -> the attributes it multiplies
+    scales = {}
 
     def derivatives(self, s, u_l, u_u, f_ext):
         """Return ds/dt for state ``s``, coil voltages and external force (N)."""
@@ -87,6 +92,8 @@ class ActuatorModel:
             return self.flux_from_current(i, gap) - phi
         if miss(lo) * miss(hi) > 0.0:
             return math.nan
+        # imported here: the models load without scipy (the driver's guard needs them)
+        from scipy.optimize import brentq
         gap = brentq(miss, lo, hi, xtol=1e-15, rtol=4.0 * 2.220446049250313e-16)
         return self._in_stroke(gap, margin)
 
@@ -104,6 +111,27 @@ class ActuatorModel:
     def stiffness_rate(self, s):
         """Largest local decay rate (1/s) of state ``s``; default: constant."""
         return 1.0 / self.fastest_time_constant
+
+    def scaled(self, **factors):
+        """A copy with physical parameters multiplied: a plant that is not its
+        design model (``mass=1.1``, ``damping=2``, ...; see :attr:`scales` for
+        what each multiplies).  Raises :class:`ModelParameterError` for an
+        unknown name or a factor that is not positive."""
+        m = copy.copy(self)
+        for name, factor in factors.items():
+            if name not in self.scales:
+                raise ModelParameterError(f"unknown scale '{name}'; allowed: "
+                                          f"{', '.join(SCALE_NAMES)}")
+            if not factor > 0.0:
+                raise ModelParameterError(f'scale {name} must be > 0, got {factor}')
+            for attr in self.scales[name]:
+                setattr(m, attr, getattr(self, attr) * factor)
+        if not isinstance(getattr(type(self), 'fastest_time_constant'), property):
+            # a constant of the class: the electrical time constant goes with L / R
+            m.fastest_time_constant = (self.fastest_time_constant
+                                       * factors.get('inductance', 1.0)
+                                       / factors.get('resistance', 1.0))
+        return m
 
     # -- derived helpers shared by all models -------------------------------
 

@@ -54,6 +54,10 @@ class Chung2007(ActuatorModel):
     k_s = 250.98e3         # N/m
     b = 12.75              # Ns/m
     r_c = 0.52             # Ohm
+    #: damping: B; inductance: lambda_s and the air-core l_0 (the flux at a given
+    #: current; the saturation current scale f(x) stays)
+    scales = {'mass': ('mass',), 'damping': ('b',), 'stiffness': ('k_s',),
+              'resistance': ('r_c',), 'inductance': ('lambda_s', 'l_0')}
 
     def __init__(self, eddy_currents=False, r_e=10.0, l_e=1.0e-3, l_0=1.0e-5):
         if r_e <= 0.0 or l_e <= 0.0:

@@ -40,6 +40,10 @@ class Hoffmann2003(ActuatorModel):
     force_divisor = mass
     # fastest electrical pole R / (L_f - dL_f) at a wide gap
     fastest_time_constant = (l_f - dl_f) / resistance
+    #: mass: m in Newton's law (the force map's divisor stays the design's:
+    #: it is part of the as-simulated force law); inductance: L_f and dL_f
+    scales = {'mass': ('mass',), 'damping': ('damping',), 'stiffness': ('stiffness',),
+              'resistance': ('resistance',), 'inductance': ('l_f', 'dl_f')}
 
     def inductance(self, gap):
         """Coil inductance L_f - dL_f (1 - exp(-gap / Y_f)) (Vs/A)."""

@@ -34,6 +34,10 @@ class Peterson2006(ActuatorModel):
     k_b = 4.0e-5           # (m)
     # slowest inductance 2 k_a' / (k_b + 2 l) at the widest gap
     fastest_time_constant = k_a / (r * (k_b + 2.0 * y_seat))
+    #: inductance: k_a (L = 2 k_a / (k_b + gap) and the force lambda^2 / (2 k_a)
+    #: of the same coil)
+    scales = {'mass': ('mass',), 'damping': ('b',), 'stiffness': ('k_s',),
+              'resistance': ('r',), 'inductance': ('k_a',)}
 
     def derivatives(self, s, u_l, u_u, f_ext):
         """d/dt (y, v, lambda_l, lambda_u), seed 003 Sec. III."""
