@@ -3,7 +3,7 @@ sensors, and the command rules of CONTRACT.md (lock-step and real time).
 """
 
 import math
-from collections import Counter
+from collections import Counter, deque
 
 from emv_plant.actuator import Actuator
 from emv_plant.models import make_model
@@ -12,6 +12,9 @@ from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
 
 __all__ = ['Plant', 'Rejected', 'check_command']
+
+# integrated commands remembered to tell a late second delivery from a stale command
+_REMEMBERED = 16
 
 
 class Rejected(ValueError):
@@ -49,9 +52,9 @@ class Plant:
                                p['current_noise'], p['position_lsb'], p['current_lsb'],
                                flux=p['flux_sensor'])
         self.rejected = Counter()
-        #: second deliveries of the last integrated command (not rejections)
+        #: further deliveries of a command already integrated (not rejections)
         self.duplicates = 0
-        self._applied = None
+        self._applied = deque(maxlen=_REMEMBERED)
         self.late = 0
         self.watchdog_trips = 0
         self.contacts = 0
@@ -75,14 +78,14 @@ class Plant:
     def command(self, n, u_l, u_u):
         """Lock-step: integrate one sample if ``n`` is the awaited sample.
 
-        Returns the contacts inside the sample.  The same command for the
-        sample just integrated again (a controller answers a re-published
+        Returns the contacts inside the sample.  A command already integrated,
+        delivered again (a controller answers a re-published or duplicated
         sample whose first answer was still in flight) is counted in
         :attr:`duplicates` and returns None: it is no fault, and counting it
         as rejected made a rogue-burst drill count 101 of 100.  Anything else
         raises :class:`Rejected` (counted in :attr:`rejected`).
         """
-        if (n, u_l, u_u) == self._applied:
+        if (n, u_l, u_u) in self._applied:
             self.duplicates += 1
             return None
         try:
@@ -94,7 +97,7 @@ class Plant:
         except Rejected as err:
             self.rejected[err.cause] += 1
             raise
-        self._applied = (n, u_l, u_u)
+        self._applied.append((n, u_l, u_u))
         self.held = self._voltages(u_l, u_u)
         return self._step()
 
