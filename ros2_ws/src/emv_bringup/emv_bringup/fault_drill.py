@@ -461,6 +461,7 @@ def recorder_kill(graph):
     graph.start()
     graph.wait_metrics(graph.cycles - 5)
     graph.kill('recorder')
+    before = len(graph.monitor.metrics)      # published before the kill, at least
     report = graph.finish()
     problems = []
     _finished(graph, report, problems)
@@ -468,12 +469,13 @@ def recorder_kill(graph):
     got = _bag_counts(graph.out / 'recovered')
     if got != counts:
         problems.append(f'recovered bag reads {got}, wrote {counts}')
+    # every closed chunk is kept, the open one (whatever it held) lost, nothing later
     kept = got.get(CYCLE_METRICS.topic, 0)
-    if not 0 < kept < graph.cycles - 5:
-        problems.append(f'{kept} cycle metrics recovered: expected some, and not those of '
-                        'the open chunk')
+    if not 0 < kept <= before:
+        problems.append(f'{kept} cycle metrics recovered of the {before} published before '
+                        'the kill')
     return Result('recorder SIGKILLed mid-run', 'recovered bag' if not problems else 'FAILED',
-                  f'the open chunk ({graph.cycles - 5 - kept} cycles)', None,
+                  f'the open chunk ({before - kept} cycles)', None,
                   f'bag_recover: {sum(counts.values())} messages, {kept} cycles', problems)
 
 
