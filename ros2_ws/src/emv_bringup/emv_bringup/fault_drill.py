@@ -470,12 +470,13 @@ def recorder_kill(graph):
     if got != counts:
         problems.append(f'recovered bag reads {got}, wrote {counts}')
     # every closed chunk is kept, the open one (whatever it held) lost, nothing later
+    # (one more than the drill had seen: the recorder may have taken one in flight)
     kept = got.get(CYCLE_METRICS.topic, 0)
-    if not 0 < kept <= before:
+    if not 0 < kept <= before + 1:
         problems.append(f'{kept} cycle metrics recovered of the {before} published before '
                         'the kill')
     return Result('recorder SIGKILLed mid-run', 'recovered bag' if not problems else 'FAILED',
-                  f'the open chunk ({before - kept} cycles)', None,
+                  f'the open chunk ({max(before - kept, 0)} cycles)', None,
                   f'bag_recover: {sum(counts.values())} messages, {kept} cycles', problems)
 
 
