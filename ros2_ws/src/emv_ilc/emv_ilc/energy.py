@@ -16,12 +16,12 @@ scalar Kalman filter, one measurement per on-time landing (``u - v_c^2 / c``,
 whose noise is the event-to-event scatter of the loop under sensor noise),
 and issues ``u* + v_target^2 / c``; a measurement three standard
 deviations off says the boundary moved and is taken at (almost) full
-weight.  A late landing or a miss without
-contact says ``u* > u``: the estimate is moved above ``u`` by a jump that
-doubles while the outcomes stay short, and then shrinks to what the last
-recovery needed (a gas-force step moves the boundary by about 1.1 V per N on
-hoffmann2003).  A contact that did not hold (hit and bounced off) is too
-much energy, like a hard landing.
+weight.  A late landing or a miss without contact says ``u* > u``: the
+level steps above ``u`` by a jump that doubles while the outcomes stay
+short; the next run's first jump is 1.3 times how far the boundary moved in
+the last one (a gas-force step moves it by about 1.1 V per N on
+hoffmann2003).  A contact that did not hold is too much energy when it was
+hard, and too little flux, so more energy, near the target speed.
 
 :func:`calibrate` finds ``u*`` and ``c`` on the design model by simulation
 (as seed 000 determines ``p_phi`` "by simulation", Eq. (21)); learning then
