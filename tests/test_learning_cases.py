@@ -55,3 +55,30 @@ def test_case4_noise_and_gas_force_ramp():
                    'trajectory that lands within its window yet')
 def test_case5_posflux_peterson2006():
     _judge('case5')
+
+
+_MISSED = {
+    'rig-lqr': 'the heavier, doubly damped armature needs about 108 V and lands only late or '
+               'hard; the first event (design level) falls short and its return swing ends '
+               'about 0.8 mm short of the seat, beyond the 0.75 mm a 200 V coil can hold: '
+               'the miss is not caught and every later event starts in mid-stroke',
+    'cold-lqr': 'a cold coil (resistance x0.95) builds flux faster than the EKF predicts: '
+                '79-86 % soft',
+    'magnetic-lqr': 'the stiffer spring (x1.05) needs more force on the seat than the '
+                    "design's equilibrium flux gives: touches are pulled off (stiffness "
+                    'alone: 153 misses, all caught; inductance x1.02 alone: 68/80 soft)',
+    'warmup-lqr': 'the resistance drifts 10 % over the run: about 60 % soft',
+}
+
+
+@pytest.mark.parametrize('case', [f'{d}-{c}' for c in ('lqr', 'posflux')
+                                  for d in ('rig', 'hot', 'cold', 'magnetic', 'warmup')])
+def test_plant_deviations_under_noise(case, request):
+    """The plant is not the design model (mass, damping, coil resistance,
+    inductance, a warming coil); controllers and learners know only the design."""
+    if case.endswith('posflux'):
+        request.applymarker(pytest.mark.xfail(strict=True, reason='as case 5: posflux from a '
+                                              'held seat has no soft on-time branch'))
+    elif case in _MISSED:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=_MISSED[case]))
+    _judge(case)

@@ -46,6 +46,25 @@ CASES = {
     'case5': ('posflux on peterson2006 from a held seat', {
         'controller': 'posflux', 'model': 'peterson2006'}, (0.9, 21, False, 4.5e-3, None)),
 }
+#: the plant's deviations from the design model, under seed 000's noise: name ->
+#: (what it is, plant parameters); the warm-up's rate spreads +10 % over the
+#: plant time a 200-cycle run takes (lqr on hoffmann2003: 2.26 s, posflux on
+#: peterson2006: 3.9 s, measured)
+DEVIATIONS = {
+    'rig': ("seed 000's rig: mass x1.1, damping x2", {'mass_scale': 1.1, 'damping_scale': 2.0}),
+    'hot': ('hot coil: resistance x1.05', {'resistance_scale': 1.05}),
+    'cold': ('cold coil: resistance x0.95', {'resistance_scale': 0.95}),
+    'magnetic': ('magnetic spread: inductance x1.02, stiffness x1.05',
+                 {'inductance_scale': 1.02, 'stiffness_scale': 1.05}),
+    'warmup': ('warm-up: resistance +10 % over the run', {}),
+}
+_WARMUP_S = {'lqr': 2.26, 'posflux': 3.9}
+for _loop, _model in (('lqr', 'hoffmann2003'), ('posflux', 'peterson2006')):
+    for _name, (_what, _plant) in DEVIATIONS.items():
+        _plant = dict(_plant) or {'resistance_drift': 10.0 / _WARMUP_S[_loop]}
+        CASES[f'{_name}-{_loop}'] = (f'{_what}; {_loop} on {_model}, noise', {
+            'controller': _loop, 'model': _model, 'noise': True, 'plant': _plant},
+            (0.9, 21, False, 4.5e-3, None))
 
 
 def config(case, settings='best', cycles=CYCLES):
