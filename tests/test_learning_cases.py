@@ -62,8 +62,9 @@ _MISSED = {
                'hard; the first event (design level) falls short and its return swing ends '
                'about 0.8 mm short of the seat, beyond the 0.75 mm a 200 V coil can hold: '
                'the miss is not caught and every later event starts in mid-stroke',
-    'cold-lqr': 'a cold coil (resistance x0.95) builds flux faster than the EKF predicts: '
-                '79-86 % soft',
+    'cold-lqr': 'a cold coil (resistance x0.95): the landings are harder (median 0.073-'
+                '0.075 m/s against 0.039), 79-86 % soft; the EKF has no resistance state in '
+                'the loop',
     'magnetic-lqr': 'the stiffer spring (x1.05) needs more force on the seat than the '
                     "design's equilibrium flux gives: touches are pulled off (stiffness "
                     'alone: 153 misses, all caught; inductance x1.02 alone: 68/80 soft)',
