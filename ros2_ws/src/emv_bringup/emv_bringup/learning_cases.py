@@ -135,6 +135,11 @@ def _row(r):
             f"{r['gas_force_peak']:+.0f} | {note.strip()} |")
 
 
+def _settings(case):
+    """The soft-landing cases run with both settings, a plant deviation with best."""
+    return ('paper', 'best') if case.startswith('case') else ('best',)
+
+
 def write_case(out, case, settings, results):
     """``<case>_<settings>.md`` (per-cycle table) and ``.png`` (learning curve)."""
     stem = out / f'{case}_{settings}'
@@ -155,14 +160,15 @@ def main(argv=None):
     """Entry point of the ``learning_cases`` executable."""
     ap = argparse.ArgumentParser(prog='learning_cases', description=__doc__.split('\n')[0])
     ap.add_argument('--out', default='docs/cases', help='folder for tables and plots')
-    ap.add_argument('--cases', nargs='*', default=list(CASES), help='subset of the cases')
+    ap.add_argument('--cases', nargs='*', default=list(CASES),
+                    help='subset of the cases (a plant deviation runs with best only)')
     ap.add_argument('--cycles', type=int, default=CYCLES)
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {}
     for case in a.cases:
-        for settings in ('paper', 'best'):
+        for settings in _settings(case):
             domain = int(os.environ.get('ROS_DOMAIN_ID', '0')) or domains.claim()
             context = Context()
             rclpy.init(context=context, domain_id=domain)
@@ -179,8 +185,9 @@ def main(argv=None):
     lines = ['| case | what | `ilc_settings:=paper` | `ilc_settings:=best` |',
              '| --- | --- | --- | --- |']
     for case in a.cases:
-        cells = [f'[{summary[case, s][1]}]({case}_{s}.md) ![]({case}_{s}.png)'
-                 if (out / f'{case}_{s}.md').exists() else summary[case, s][1]
+        cells = [('-' if (case, s) not in summary else
+                  f'[{summary[case, s][1]}]({case}_{s}.md) ![]({case}_{s}.png)'
+                  if (out / f'{case}_{s}.md').exists() else summary[case, s][1])
                  for s in ('paper', 'best')]
         lines.append(f'| {case} | {CASES[case][0]} | ' + ' | '.join(cells) + ' |')
     (out / 'README.md').write_text('# Learning cases, through the node graph, '
