@@ -121,7 +121,7 @@ def judge(case, results):
         vs = sorted(abs(r['contact_velocity']) for r in its if r['contact_velocity'] is not None)
         median = vs[len(vs) // 2] if vs else float('nan')
         texts.append(f"{event} {len(soft)}/{len(its)} soft{' on time' if travel else ''}, "
-                     f'median |V_c| {median:.3f} m/s, {len(misses)} misses '
+                     f'median abs V_c {median:.3f} m/s, {len(misses)} misses '
                      f'({len(misses) - len(unrecovered)} recovered)')
         met = met and ok
     return met, f"{'met' if met else 'not met'}: " + '; '.join(texts)
