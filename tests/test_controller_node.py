@@ -96,7 +96,7 @@ def fake_plant(ctx, **params):
 def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
     ctrl, lis, cmds, meas, ex = fake_plant(ros_context, measurement_timeout=0.2)
     lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
-    spin_until(ex, lambda: ctrl._pending is not None)
+    spin_until(ex, lambda: ctrl.loop.pending is not None)
     for n in range(5):     # a released armature in flight, then the plant goes silent
         meas.publish(MEASUREMENT.pack((float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
     spin_until(ex, lambda: len(cmds) >= 5)

@@ -33,7 +33,7 @@ __all__ = ['COMPONENTS', 'main']
 
 
 def _auto_done(node):
-    return 0 < node.params['auto_cycles'] <= node.events
+    return node.loop.auto_done
 
 
 #: node name -> (class, until, on_exit), in creation order

@@ -1,0 +1,233 @@
+"""The inner loop on the wire of CONTRACT.md, free of ROS.
+
+What ``controller_node`` (lock-step, over DDS) and ``realtime_loop`` (one
+process next to the I/O) share: the controller core and its
+:class:`ValveEventRunner`, the checks of measurements, valve commands and
+feedforward (each rejection counted per cause), when a commanded or
+automatic event starts, and the bookkeeping of finished events.  The nodes
+only move messages and parameters.
+"""
+
+import math
+import time
+from collections import Counter
+
+from emv_controller.estimators import ESTIMATORS
+from emv_controller.registry import AUTO, CONTROLLERS, ESTIMATING, OWN_OBSERVER, make_controller
+from emv_controller.valve_event import ValveEventRunner, WrongState
+from emv_plant.contract import MEASUREMENT, FieldError
+from emv_plant.models import MODELS, make_model
+from emv_plant.parameters import Spec, finite, one_of
+
+__all__ = ['InnerLoop', 'PARAMETERS', 'Rejected', 'event_name']
+
+PARAMETERS = (
+    Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
+         'inner-loop controller (paper)'),
+    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
+         'actuator model the controller designs itself for'),
+    Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
+         one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
+         f"state estimate of the inner loop: {OWN_OBSERVER} = the controller's paper's own "
+         f"observer; ekf / kalman fuse position, currents and flux ({', '.join(ESTIMATING)}); "
+         f"{AUTO} = ekf where the controller takes it, its own observer elsewhere"),
+    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
+         'sample period (must match the plant)'),
+    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
+         finite(0.0, 1000.0), 'voltage limit of the commands'),
+    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
+         'seat the armature starts on'),
+    Spec('auto_cycles', 0, 'integer >= 0', lambda x: type(x) is int and x >= 0,
+         'standalone: run this many alternating events (0 = wait for valve commands)'),
+    Spec('auto_interval', 0.01, '(0, 10] s', finite(0.0, 10.0, lo_open=True),
+         'standalone: plant time from the start or an event\'s end to the next event'),
+    Spec('max_event_samples', 200, 'integer in [10, 100000]',
+         lambda x: type(x) is int and 10 <= x <= 100000,
+         'an event that has not landed after this many samples is a miss'),
+    Spec('post_landing_samples', 20, 'integer in [0, 10000]',
+         lambda x: type(x) is int and 0 <= x <= 10000,
+         'samples recorded after landing before the event ends'),
+)
+# a reference may aim this far (m) past a seat, no further; a measured
+# position further out is a sensor fault
+_Y_R_MARGIN = 1.0e-3
+
+
+def event_name(event):
+    """'open' (-1) or 'close' (+1)."""
+    return 'open' if event < 0 else 'close'
+
+
+class Rejected(ValueError):
+    """An input the inner loop does not take; ``cause`` names why (counted)."""
+
+    def __init__(self, cause, text):
+        super().__init__(text)
+        self.cause = cause
+
+
+class InnerLoop:
+    """Controller core, event runner and the wire rules around them.
+
+    ``p`` holds checked :data:`PARAMETERS` (``supply_voltage`` 0 is resolved to
+    the model's rig supply); ``log(level, text)`` takes warnings and errors.
+    Every method that refuses an input raises :class:`Rejected` after counting
+    it in :attr:`rejected`.
+    """
+
+    def __init__(self, p, log):
+        model = make_model(p['model'])
+        supply = p['supply_voltage'] or model.default_supply
+        self.params = dict(p, supply_voltage=supply)
+        self.log = log
+        t0 = time.monotonic()
+        core = make_controller(p['controller'], model, p['sample_time'], supply, p['estimator'])
+        self.design_time = time.monotonic() - t0
+        self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
+                                       p['max_event_samples'], p['post_landing_samples'])
+        self.rejected = Counter()
+        self.events = 0
+        self.plant_restarts = 0
+        self.synced = False       # seat taken from the first measured position
+        #: (cycle, event, n_start) of a commanded event not yet started
+        self.pending = None
+        self._auto_left = p['auto_cycles']
+        self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
+
+    def reject(self, cause, text):
+        """Count a refused input and raise :class:`Rejected`."""
+        self.rejected[cause] += 1
+        raise Rejected(cause, text)
+
+    def ready_summary(self):
+        """Design summary for the readiness status."""
+        core = self.runner.core
+        return {'controller': core.name, 'model': core.model.name,
+                'sample_time': self.params['sample_time'],
+                'supply_voltage': self.params['supply_voltage'],
+                'hold_voltage': self.runner.u_hold, 'design_time': self.design_time}
+
+    def describe(self):
+        """One line: what runs, for the start-up log."""
+        core = self.runner.core
+        return (f"controller {core.name} ({core.reference}) on model {core.model.name}, "
+                f"supply {self.params['supply_voltage']} V, hold {self.runner.u_hold:.3g} V, "
+                f'designed in {self.design_time:.2f} s')
+
+    # -- measurements ---------------------------------------------------------
+
+    def check(self, m):
+        """Refuse a measurement tuple that is not finite, beyond the seats or not
+        at a sample index."""
+        if not all(map(math.isfinite, m[:5])):
+            self.reject('non_finite', f'measurement {m}')
+        n = m[MEASUREMENT.i_n]
+        if abs(m[MEASUREMENT.i_y]) > self.runner.core.model.y_seat + _Y_R_MARGIN or n != int(n):
+            # beyond the seats (the stroke's mechanical end) or not a sample index
+            self.reject('out_of_range', f'measurement {m}')
+
+    def resync(self, y):
+        """First sample after our start or the plant's restart: seat from the
+        position ``y``.  Returns an aborted event's record or None."""
+        restarted = self.synced
+        self.synced = True
+        record = self.runner.resync(y)
+        if restarted:
+            # a release commanded for a later sample counts the old plant's samples;
+            # one for sample 0 is the new plant's first event
+            if self.pending is not None and self.pending[2] > 0:
+                self.pending = None
+            self.plant_restarts += 1
+            self.log('error', 'the plant restarted (sample 0 again): '
+                     f"{'event aborted, ' if record else ''}seat {self.runner.seat:+d} "
+                     'from the measured position')
+        elif self.runner.seat != (1 if self.params['initial_state'] == 'closed' else -1):
+            self.log('warning', f'armature found at seat {self.runner.seat:+d} '
+                     f"(0 = neither), not {self.params['initial_state']}")
+        return record
+
+    def step(self, m):
+        """Voltages ``(u_l, u_u)`` for checked measurement ``m``, and the record of
+        an event that ended with it (or None).  A failing core gives 0 V on both
+        coils (counted as ``controller_error``): never NaN to hardware."""
+        n = int(m[MEASUREMENT.i_n])
+        self._start_pending(n)
+        try:
+            return self.runner.step(n, *m[1:])
+        except FloatingPointError as err:
+            self.log('error', f'controller failed at sample {n}: {err}; coils off')
+            self.rejected['controller_error'] += 1
+            return (0.0, 0.0), None
+
+    def _start_pending(self, n):
+        if self.runner.busy:
+            return
+        if self.pending is None and self._auto_left and n >= self._auto_at:
+            self._auto_left -= 1
+            self.pending = (self.events, -self.runner.last_event, n)
+        if self.pending is not None and n >= self.pending[2]:
+            cycle, event, n_start = self.pending
+            self.pending = None
+            if n > n_start:
+                self.rejected['late_valve_command'] += 1
+                self.log('warning', f'valve command for sample {n_start} started at {n}')
+            try:
+                self.runner.command(cycle, event, n)
+            except WrongState as err:
+                self.rejected['wrong_state'] += 1
+                self.log('warning', f'rejected (wrong_state): {err}')
+
+    def finished(self, rec):
+        """Count a finished event; its one-line summary."""
+        self.events += 1
+        self._auto_at = rec.rows[-1][1] + round(self.params['auto_interval']
+                                                / self.params['sample_time'])
+        return (f"cycle {rec.cycle} {event_name(rec.event)}: "
+                f"{'landed' if rec.landed else 'MISSED'}, switch k={rec.switch_index}, "
+                f"y_fb={rec.y_fb * 1e3:+.3f} mm, v_fb={rec.v_fb:+.3f} m/s, {len(rec.rows)} samples")
+
+    @property
+    def auto_done(self):
+        """Standalone: all ``auto_cycles`` events have run."""
+        return 0 < self.params['auto_cycles'] <= self.events
+
+    # -- between events -------------------------------------------------------
+
+    def valve_command(self, cycle, event, n_start):
+        """Take the supervisor's next event (started at sample ``n_start``)."""
+        # the seat is checked when the event starts: a plant restart may change it
+        if self.runner.busy or event not in (-1.0, 1.0):
+            self.reject('wrong_state', f'valve command {event} for cycle {cycle} while '
+                        f"{'in an event' if self.runner.busy else 'holding'}"
+                        f' (seat {self.runner.seat})')
+        if self.pending is not None and self.pending[0] != int(cycle):
+            # the supervisor moved on (it skipped that cycle: the plant restarted
+            # before the release, its command is for the old plant's samples)
+            self.log('warning', f'valve command for cycle {self.pending[0]} superseded '
+                     f'by cycle {int(cycle)} before it started')
+        self.pending = (int(cycle), int(event), int(n_start))
+
+    def feedforward(self, event, u_pre, y_r):
+        """Take the ILC's feedforward (unpacked FEEDFORWARD rows) for the next
+        ``event`` of that direction."""
+        supply = self.params['supply_voltage']
+        limit = self.params['max_event_samples']
+        reach = self.runner.core.model.y_seat + _Y_R_MARGIN
+        if any(abs(u) > supply for (u,) in u_pre):
+            self.reject('over_supply', f'feedforward preset beyond +/-{supply} V')
+        if len(u_pre) > limit or len(y_r) > limit:
+            self.reject('wrong_length', f'feedforward of {len(u_pre)} preset and '
+                        f'{len(y_r)} reference samples; an event has at most {limit}')
+        if any(abs(y) > reach for (y,) in y_r):
+            self.reject('out_of_range', f'feedforward reference beyond +/-{reach} m')
+        try:
+            self.runner.set_feedforward(int(event), [u for (u,) in u_pre], [y for (y,) in y_r])
+        except WrongState as err:
+            self.reject('wrong_state', str(err))
+
+    def unpack(self, contract, msg, **options):
+        """``contract.unpack(msg)``; a malformed message is counted and refused."""
+        try:
+            return contract.unpack(msg, **options)
+        except FieldError as err:
+            self.reject(err.cause, str(err))
