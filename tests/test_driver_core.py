@@ -152,16 +152,16 @@ def test_command_sequence_writes_exactly_these_values(tmp_path):
     setup = len(kernel.writes)
     assert setup == 2   # period of each fresh channel, nothing else
     now = 0.0
-    d.tick(now)
+    d.read(now)
     assert len(kernel.writes) == setup   # no command yet: nothing on
-    d.command(0, 0.0, 100.0, now)        # 100 V of 200 V: half the 50000 ns period
-    d.tick(now + 0.001)
-    d.command(1, 50.0, 100.0, now + 0.001)
-    d.tick(now + 0.002)
-    d.command(2, 250.0, -30.0, now + 0.002)   # beyond the 200 V limit; negative
+    d.write(0, 0.0, 100.0, now)        # 100 V of 200 V: half the 50000 ns period
+    d.read(now + 0.001)
+    d.write(1, 50.0, 100.0, now + 0.001)
+    d.read(now + 0.002)
+    d.write(2, 250.0, -30.0, now + 0.002)   # beyond the 200 V limit; negative
     d.emergency_stop(True)
-    d.tick(now + 0.003)
-    d.command(3, 10.0, 10.0, now + 0.003)    # accepted, but the stop is latched
+    d.read(now + 0.003)
+    d.write(3, 10.0, 10.0, now + 0.003)    # accepted, but the stop is latched
     assert d.close() == []
     assert kernel.writes[setup:] == [
         (f'{PWM}/pwm0/enable', '1'),
@@ -179,12 +179,12 @@ def test_direction_lines_switch_only_at_zero_duty(tmp_path):
     d, kernel, _, root = driver(tmp_path, gpio_lines=(5, 6), direction='sysfs',
                                 direction_line_l=5, direction_line_u=6)
     start = len(kernel.writes)
-    d.tick(0.0)
-    d.command(0, 0.0, 100.0, 0.0)
-    d.tick(0.001)
-    d.command(1, 0.0, -50.0, 0.001)    # the upper coil reverses
-    d.tick(0.002)
-    d.command(2, 0.0, -50.0, 0.002)    # unchanged: nothing written
+    d.read(0.0)
+    d.write(0, 0.0, 100.0, 0.0)
+    d.read(0.001)
+    d.write(1, 0.0, -50.0, 0.001)    # the upper coil reverses
+    d.read(0.002)
+    d.write(2, 0.0, -50.0, 0.002)    # unchanged: nothing written
     d.close()
     assert kernel.writes[:start] == [
         (f'{PWM}/pwm0/period', '50000'), ('sys/class/gpio/gpio5/direction', 'low'),
@@ -210,11 +210,11 @@ def test_duty_uses_the_measured_supply(tmp_path):
     d, kernel, _, root = driver(tmp_path, supply=True)
     k = float(read_attr(f'{root}/{IIO}/in_voltage_scale')) * 1e-3 * 100.0   # supply V per LSB
     set_raw(root, 3, 29789)   # about 150 V
-    d.tick(0.0)
-    d.command(0, 60.0, 0.0, 0.0)
+    d.read(0.0)
+    d.write(0, 60.0, 0.0, 0.0)
     assert int(read_attr(f'{root}/{PWM}/pwm0/duty_cycle')) == round(60.0 / (29789 * k) * 50000)
     set_raw(root, 3, 23831)   # the supply sags to about 120 V: the duty follows
-    d.tick(0.001)
+    d.read(0.001)
     assert int(read_attr(f'{root}/{PWM}/pwm0/duty_cycle')) == round(60.0 / (23831 * k) * 50000)
     d.close()
 
@@ -264,7 +264,7 @@ def test_driver_measures_through_iio_scale_and_calibration(tmp_path):
     set_raw(root, 0, 32768)     # mid-scale: 1.65 V -> 0 mm
     set_raw(root, 1, 45000)
     set_raw(root, 2, 10000)
-    n, t, y, i_l, i_u, phi_l, phi_u = d.tick(0.0)
+    n, t, y, i_l, i_u, phi_l, phi_u = d.read(0.0)
     assert (n, t) == (0.0, 0.0)
     assert y == pytest.approx(3.0303030303e-3 * 32768 * k - 5.0e-3, abs=1e-12)
     assert i_l == pytest.approx(15.151515152 * 45000 * k - 25.0)
@@ -282,7 +282,7 @@ def test_reconstructed_flux_matches_the_fake_devices_true_flux(tmp_path):
     fake.write_adc(state)
     d = Driver(check({'root': root, 'calibration_file': cal, 'model': 'peterson2006',
                       'current_limit': 30.0}), write_attr, lambda line: None)
-    m = d.tick(0.0)
+    m = d.read(0.0)
     phi_l, phi_u = model.fluxes(state)
     assert m[2] == pytest.approx(state[0], abs=1e-5)
     assert m[5] == pytest.approx(phi_l, rel=2e-3) and m[6] == pytest.approx(phi_u, rel=2e-3)
@@ -355,15 +355,15 @@ def test_scan_type_parsing():
 
 def test_rejected_commands_never_reach_the_pwm(tmp_path):
     d, kernel, _, _ = driver(tmp_path)
-    d.tick(0.0)
-    d.command(0, 10.0, 0.0, 0.0)
-    d.tick(0.001)
+    d.read(0.0)
+    d.write(0, 10.0, 0.0, 0.0)
+    d.read(0.001)
     before = list(kernel.writes)
     for cmd, cause in (((1, math.nan, 0.0), 'non_finite'), ((1, 0.0, math.inf), 'non_finite'),
                        ((0.5, 1.0, 0.0), 'bad_index'), ((5, 1.0, 0.0), 'future'),
                        ((0, 1.0, 0.0), 'stale')):
         with pytest.raises(Rejected) as err:
-            d.command(*cmd, 0.001)
+            d.write(*cmd, 0.001)
         assert err.value.cause == cause
     assert kernel.writes == before
     assert d.rejected == {'non_finite': 2, 'bad_index': 1, 'future': 1, 'stale': 1}
@@ -374,8 +374,8 @@ def test_rejected_commands_never_reach_the_pwm(tmp_path):
 def test_late_commands_are_applied_and_counted(tmp_path):
     d, _, _, root = driver(tmp_path)
     for k in range(3):
-        d.tick(k * 0.001)
-    d.command(0, 20.0, 0.0, 0.0025)   # sample 0 while sample 2 has been measured
+        d.read(k * 0.001)
+    d.write(0, 20.0, 0.0, 0.0025)   # sample 0 while sample 2 has been measured
     assert d.status()['late_commands'] == 1
     assert read_attr(f'{root}/{PWM}/pwm0/duty_cycle') == str(round(20.0 / 200.0 * 50000))
     d.close()
@@ -383,14 +383,14 @@ def test_late_commands_are_applied_and_counted(tmp_path):
 
 def test_voltage_limit_clips_and_logs_one_line_per_episode(tmp_path):
     d, _, log, root = driver(tmp_path, voltage_limit=100.0)
-    d.tick(0.0)
+    d.read(0.0)
     for n in range(3):
-        d.command(n, 150.0, -0.0, n * 0.001)
-        d.tick((n + 1) * 0.001)
+        d.write(n, 150.0, -0.0, n * 0.001)
+        d.read((n + 1) * 0.001)
     assert read_attr(f'{root}/{PWM}/pwm0/duty_cycle') == str(round(100.0 / 200.0 * 50000))
-    d.command(3, 50.0, 0.0, 0.004)
-    d.tick(0.005)
-    d.command(4, 0.0, 120.0, 0.005)
+    d.write(3, 50.0, 0.0, 0.004)
+    d.read(0.005)
+    d.write(4, 0.0, 120.0, 0.005)
     assert sum('voltage_limit' in line for line in log) == 2
     assert d.safety.trips['voltage_limit'] == 2 and not d.safety.safe
     d.close()
@@ -401,17 +401,17 @@ def test_current_limit_latches_the_safe_state(tmp_path):
     set_raw(root, 0, 32768)
     set_raw(root, 1, _current_raw(0.0))
     set_raw(root, 2, 32768)
-    d.tick(0.0)
-    d.command(0, 50.0, 50.0, 0.0)
+    d.read(0.0)
+    d.write(0, 50.0, 50.0, 0.0)
     assert pwm_state(root, 0)['enable'] == '1'
     set_raw(root, 1, _current_raw(11.0))
-    d.tick(0.001)
+    d.read(0.001)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     assert pwm_state(root, 0)['duty_cycle'] == '0'
     set_raw(root, 1, _current_raw(0.0))   # the current is back, the trip stays
-    d.tick(0.002)
-    d.command(1, 50.0, 50.0, 0.002)
-    d.tick(0.003)
+    d.read(0.002)
+    d.write(1, 50.0, 50.0, 0.002)
+    d.read(0.003)
     assert pwm_state(root, 0)['enable'] == '0'
     assert sum(line.startswith('SAFETY TRIP current_limit') for line in log) == 1
     assert 'i_l = 11' in log[0] and 'latched' in log[0]
@@ -423,16 +423,16 @@ def test_watchdog_switches_off_and_a_valid_command_clears_it(tmp_path):
     d, _, log, root = driver(tmp_path, watchdog_timeout=0.05)
     set_raw(root, 1, _current_raw(0.0))
     set_raw(root, 2, 32768)
-    d.tick(0.0)
-    d.command(0, 40.0, 0.0, 0.0)
-    d.tick(0.04)
+    d.read(0.0)
+    d.write(0, 40.0, 0.0, 0.0)
+    d.read(0.04)
     assert pwm_state(root, 0)['enable'] == '1'
     for k in range(3):   # one trip, however many samples pass
-        d.tick(0.06 + k * 0.01)
+        d.read(0.06 + k * 0.01)
     assert pwm_state(root, 0) == dict(pwm_state(root, 0), enable='0', duty_cycle='0')
     assert sum(line.startswith('SAFETY TRIP watchdog') for line in log) == 1
     assert d.status()['warning'] == 'watchdog'
-    d.command(4, 40.0, 0.0, 0.1)
+    d.write(4, 40.0, 0.0, 0.1)
     assert pwm_state(root, 0)['enable'] == '1' and not d.safety.safe
     assert any('watchdog cleared' in line for line in log)
     d.close()
@@ -442,13 +442,13 @@ def test_emergency_stop_is_latched(tmp_path):
     d, _, log, root = driver(tmp_path)
     set_raw(root, 1, _current_raw(0.0))
     set_raw(root, 2, 32768)
-    d.tick(0.0)
-    d.command(0, 40.0, 40.0, 0.0)
+    d.read(0.0)
+    d.write(0, 40.0, 40.0, 0.0)
     d.emergency_stop(True)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     d.emergency_stop(False)   # no re-arming from the topic
-    d.tick(0.001)
-    d.command(1, 40.0, 40.0, 0.001)
+    d.read(0.001)
+    d.write(1, 40.0, 40.0, 0.001)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     assert [line.split(':')[0] for line in log] == ['SAFETY TRIP emergency_stop']
     d.close()
@@ -459,11 +459,11 @@ def test_undervoltage_holds_the_coils_off_until_the_supply_returns(tmp_path):
     set_raw(root, 1, _current_raw(0.0))
     set_raw(root, 2, 32768)
     set_raw(root, 3, 9930)   # 50 V
-    d.tick(0.0)
-    d.command(0, 40.0, 0.0, 0.0)
+    d.read(0.0)
+    d.write(0, 40.0, 0.0, 0.0)
     assert pwm_state(root, 0)['enable'] == '0'
     set_raw(root, 3, 39718)   # 200 V
-    d.tick(0.001)
+    d.read(0.001)
     assert pwm_state(root, 0)['enable'] == '1'
     assert [line.split(':')[0] for line in log] == ['SAFETY TRIP undervoltage',
                                                     'safety']
@@ -474,11 +474,11 @@ def test_an_exception_trips_and_disables_the_pwm(tmp_path):
     d, _, log, root = driver(tmp_path)
     set_raw(root, 1, _current_raw(0.0))
     set_raw(root, 2, 32768)
-    d.tick(0.0)
-    d.command(0, 40.0, 40.0, 0.0)
+    d.read(0.0)
+    d.write(0, 40.0, 40.0, 0.0)
     os.remove(f'{root}/{IIO}/in_voltage0_raw')   # the position ADC vanishes
     with pytest.raises(FileNotFoundError):
-        d.tick(0.001)
+        d.read(0.001)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     assert log[-1].startswith('SAFETY TRIP exception: FileNotFoundError')
     assert d.status()['fault'].startswith('exception')
@@ -503,14 +503,14 @@ def guarded(tmp_path, link):
 def test_every_sample_beats_and_a_dead_guard_trips_guard_lost(tmp_path):
     link, beats = guard_link()
     d, log, root = guarded(tmp_path, link)
-    d.tick(0.0)
-    d.command(0, 40.0, 40.0, 0.0)
-    d.tick(0.001)
+    d.read(0.0)
+    d.write(0, 40.0, 40.0, 0.0)
+    d.read(0.001)
     assert os.read(beats, 64) == b'..'
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['1', '1']
     os.close(beats)   # the guard has died
     with pytest.raises(GuardLost):
-        d.tick(0.002)
+        d.read(0.002)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
     assert log[-1].startswith('SAFETY TRIP guard_lost: the guard has died')
     assert d.status()['fault'].startswith('guard_lost')
@@ -520,7 +520,7 @@ def test_every_sample_beats_and_a_dead_guard_trips_guard_lost(tmp_path):
 def test_the_sampling_thread_holds_the_lock_and_close_ends_the_heartbeat(tmp_path):
     link, beats = guard_link()
     d, _, _ = guarded(tmp_path, link)
-    sampler = threading.Thread(target=d.tick, args=(0.0,))
+    sampler = threading.Thread(target=d.read, args=(0.0,))
     sampler.start()
     sampler.join()
     assert link.lock.acquire() is True   # its thread ended holding it: the guard wakes
@@ -549,7 +549,7 @@ def test_the_heartbeat_line_toggles_every_sample_and_rests_inactive(tmp_path):
     d, kernel, _, _ = driver(tmp_path, gpio_lines=(7,), heartbeat_gpio='sysfs',
                              heartbeat_line=7)
     for k in range(3):
-        d.tick(k * 0.001)
+        d.read(k * 0.001)
     d.close()
     assert [v for path, v in kernel.writes if path.startswith('sys/class/gpio/gpio7')] == \
         ['low', '1', '0', '1', '0']
@@ -557,8 +557,8 @@ def test_the_heartbeat_line_toggles_every_sample_and_rests_inactive(tmp_path):
 
 def test_close_switches_both_coils_off_even_if_one_fails(tmp_path):
     d, kernel, _, root = driver(tmp_path)
-    d.tick(0.0)
-    d.command(0, 40.0, 40.0, 0.0)
+    d.read(0.0)
+    d.write(0, 40.0, 40.0, 0.0)
     os.rename(f'{root}/{PWM}/pwm0', f'{root}/gone')   # the first channel cannot be written
     errors = d.close()
     assert len(errors) == 1 and 'pwm0' in errors[0]

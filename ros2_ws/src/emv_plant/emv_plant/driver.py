@@ -1,7 +1,7 @@
 """The real bench behind driver_node, free of ROS: PWM outputs, IIO inputs,
 calibration, flux reconstruction and the safety layer, on the wall clock.
 
-Per sample (:meth:`Driver.tick`): beat the guard's heartbeat and toggle the
+Per sample (:meth:`Driver.read`): beat the guard's heartbeat and toggle the
 heartbeat line (each if there is one), read the ADC channels, calibrate,
 check the safety limits, re-apply the held command with the newly measured
 supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
@@ -9,14 +9,14 @@ CONTRACT.md (``t = n * sample_time``; NaN for flux that is not measured).  The c
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
-channels, or absent.  A command (:meth:`Driver.command`) is applied at once
+channels, or absent.  A command (:meth:`Driver.write`) is applied at once
 and held: duty = ``|u|`` / measured supply, clipped to ``max_duty``; a
 negative voltage needs a direction line (H-bridge) and is otherwise applied
 as 0 V (counted).
 """
 
 import math
-from collections import Counter, deque
+from collections import Counter
 
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
 from emv_plant.driver_parameters import FLUX_SOURCES, PARAMETERS
@@ -27,10 +27,11 @@ from emv_plant.models import MODELS, make_model
 from emv_plant.parameters import ParameterError, check_specs
 from emv_plant.plant import Rejected, check_command
 from emv_plant.pwm import PwmChannel
+from emv_plant.realtime import Timing
 from emv_plant.safety import Safety, attempt
 from emv_plant.sysfs import write_attr
 
-__all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'Timing', 'check']
+__all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'check']
 
 _LATENCY_WINDOW = 256   # samples a command may lag its measurement and still be timed
 
@@ -66,37 +67,6 @@ def check(values):
                              'a direction line')
     p['calibration'] = cal
     return p
-
-
-class Timing:
-    """Mean, standard deviation and worst of a series of durations (s), and the
-    median and 99th percentile of the latest ``window`` of them."""
-
-    def __init__(self, name, window=4096):
-        self.name = name
-        self.count, self.total, self.squares, self.worst = 0, 0.0, 0.0, 0.0
-        self.recent = deque(maxlen=window)
-
-    def add(self, d):
-        """Record duration ``d``."""
-        self.count += 1
-        self.total += d
-        self.squares += d * d
-        self.worst = max(self.worst, d)
-        self.recent.append(d)
-
-    def figures(self):
-        """``<name>_s`` (mean), ``_jitter_s``, ``_max_s``, ``_p50_s``, ``_p99_s``
-        (NaN before the first)."""
-        n = self.name
-        keys = [f'{n}_s', f'{n}_jitter_s', f'{n}_max_s', f'{n}_p50_s', f'{n}_p99_s']
-        if not self.count:
-            return dict.fromkeys(keys, math.nan)
-        mean = self.total / self.count
-        ranked = sorted(self.recent)
-        return dict(zip(keys, (mean, max(self.squares / self.count - mean * mean, 0.0) ** 0.5,
-                               self.worst, ranked[len(ranked) // 2],
-                               ranked[min(len(ranked) - 1, int(0.99 * len(ranked)))])))
 
 
 class _Coil:
@@ -180,13 +150,13 @@ class Driver:
             self._off()
             raise
 
-    def tick(self, now):
+    def read(self, now):
         """Measure sample ``n`` at ``now`` (s, monotonic), check safety, refresh
         the outputs; return the measurement tuple, or None before a buffered
         ADC delivered its first scan."""
-        return self._guard(self._tick, now)
+        return self._guard(self._read, now)
 
-    def _tick(self, now):
+    def _read(self, now):
         if self.link is not None:
             try:
                 self.link.beat()
@@ -223,7 +193,7 @@ class Driver:
 
     # -- command --------------------------------------------------------------
 
-    def command(self, n, u_l, u_u, now):
+    def write(self, n, u_l, u_u, now):
         """Apply and hold voltage command ``n`` received at ``now``.
 
         Raises :class:`emv_plant.plant.Rejected` (``non_finite``, ``bad_index``,

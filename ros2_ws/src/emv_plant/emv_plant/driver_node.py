@@ -1,8 +1,9 @@
 """driver_node: the real actuator on the wire of CONTRACT.md, in place of plant_node.
 
 A sampling thread measures every ``sample_time`` of wall time (absolute
-deadlines; a sample more than one period late is skipped and counted as an
-overrun, never made up in a burst) and publishes /emv/measurement; each
+deadlines of :mod:`emv_plant.realtime`: a missed deadline is counted, the
+slots it passed are skipped, never made up in a burst) and publishes
+/emv/measurement; each
 /emv/voltage_command is checked and applied at once through the PWM channels
 (and direction lines), and held.  The thread keeps the sample clock
 independent of how the executor schedules timers; a lock serialises it with
@@ -34,6 +35,7 @@ from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.heartbeat import GuardLost, Link
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.plant import Rejected
+from emv_plant.realtime import Deadlines, LoopStats, run_loop
 from emv_plant.sysfs import write_attr
 
 __all__ = ['DriverNode', 'main']
@@ -80,6 +82,8 @@ class DriverNode(Node):
         self.failure = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self.deadlines = Deadlines(self.params['sample_time'])
+        self.loop_stats = LoopStats(self.deadlines)
         self._thread = threading.Thread(target=self._sample_loop, name='driver_sampling',
                                         daemon=True)
         p = self.params
@@ -92,23 +96,17 @@ class DriverNode(Node):
             f"{'guarded (heartbeat every sample)' if link else 'no guard'}")
         self._thread.start()
 
+    def _read(self, now):
+        with self._lock:
+            return self.driver.read(now)
+
+    def _publish(self, m, _):
+        self._meas_pub.publish(MEASUREMENT.pack(m, self._meas_msg))
+
     def _sample_loop(self):
-        period = self.params['sample_time']
-        due = time.monotonic()
         try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                if now < due:
-                    self._stop.wait(due - now)
-                    continue
-                with self._lock:
-                    m = self.driver.tick(now)
-                    due += period
-                    if now - due > period:   # more than a sample behind: skip, no burst
-                        self.driver.counts['overruns'] += 1
-                        due = now + period
-                if m is not None:
-                    self._meas_pub.publish(MEASUREMENT.pack(m, self._meas_msg))
+            run_loop(self._read, _nothing, _nothing, self._publish, self.deadlines,
+                     self._stop.is_set, stats=self.loop_stats)
         except Exception as err:   # the driver has switched the coils off (Driver._guard)
             if self._stop.is_set() or not self.context.ok():
                 return   # shutting down (Ctrl-C): not a failure
@@ -129,7 +127,7 @@ class DriverNode(Node):
             return self._reject(err.cause, err)
         try:
             with self._lock:
-                self.driver.command(*cmd, time.monotonic())
+                self.driver.write(*cmd, time.monotonic())
         except Rejected as err:
             self._reject(err.cause, err)
 
@@ -144,7 +142,8 @@ class DriverNode(Node):
 
     def status(self):
         """Counters for logs and diagnostics (see :meth:`Driver.status`)."""
-        return self.driver.status()
+        return dict(self.driver.status(), **{f'loop_{k}': v for k, v in
+                                             self.loop_stats.figures().items()})
 
     def shutdown(self):
         """Stop sampling; PWM off, lines and ADC released; the status logged once."""
@@ -160,6 +159,10 @@ class DriverNode(Node):
             self.get_logger().info(line)
         else:   # after Ctrl-C rclpy has shut the context down: no /rosout
             print(line, file=sys.stderr)
+
+
+def _nothing(*_):
+    return None
 
 
 def _terminate(signum, frame):
