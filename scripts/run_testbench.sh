@@ -23,13 +23,17 @@ usage: scripts/run_testbench.sh [options]
   --resistance-drift P  coil heating: the resistance grows by P % over the run (spread
                         linearly over about 12 ms of plant time per cycle)
   --out DIR             output folder (default out/run-YYYYmmdd-HHMMSS)
-  --driver              the hardware driver_node (real time) instead of the simulator,
-                        started by its guard; its parameters: emv_plant's config/driver.yaml;
-                        at the end the driver's PWM channels must read disabled
+  --driver              the real-time loop (emv_controller's realtime_loop: controller and
+                        hardware driver in one process, one loop) on the bench, started by
+                        its guard; driver parameters: emv_plant's config/driver.yaml; at the
+                        end the driver's PWM channels must read disabled
   --fake-device         with --driver: a fake_device process (the model on files) on a
-                        temporary tree in /dev/shm (or on --sysfs-root DIR)
+                        temporary tree in /dev/shm (or on --sysfs-root DIR); summary.json
+                        then has the device's true impacts beside the sensors' figures
   --sysfs-root DIR      with --driver: the driver's root of /sys and /dev (default /)
-  --sample-time S       with --driver: the real-time sample period (default 0.002 s)
+  --realtime            the real-time loop on the simulator (a real-time HIL plant in the
+                        loop's process) instead of the lock-step plant and controller nodes
+  --sample-time S       with --driver or --realtime: the sample period (default 0.002 s)
   --composed            plant, controller and supervisor in one process (emv_bringup's
                         composed executable: one loop, same results); simulator only
   -h, --help            this text
@@ -37,8 +41,8 @@ Writes DIR/bag (rosbag2, MCAP), DIR/summary.json, DIR/cycles.csv, DIR/*.png, DIR
 EOF
 }
 
-cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 ramp_max=20.0 sign=1.0 noise=false out=""
-driver=false fake=false sysfs_root="" sample_time=0.002 composed=false drift=0
+fake_summary="" cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 ramp_max=20.0 sign=1.0 noise=false out=""
+driver=false fake=false sysfs_root="" sample_time=0.002 composed=false drift=0 realtime=false
 plant_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -56,6 +60,7 @@ while [ $# -gt 0 ]; do
     --out) out=$2; shift 2;;
     --driver) driver=true; shift;;
     --composed) composed=true; shift;;
+    --realtime) realtime=true; shift;;
     --fake-device) fake=true; shift;;
     --sysfs-root) sysfs_root=$2; shift 2;;
     --sample-time) sample_time=$2; shift 2;;
@@ -78,8 +83,11 @@ case "$drift" in ''|*[!0-9.-]*) echo "run_testbench: --resistance-drift takes a 
 # % over the whole run as % per second of plant time: a cycle takes about 12 ms of
 # plant time (200 lqr cycles on hoffmann2003: 2.26 s); the summary records the outcome
 plant_args+=(-p "resistance_drift:=$(awk -v p="$drift" -v n="$cycles" 'BEGIN { printf "%.6g", p / (n * 0.012) }')")
-if [ $driver = true ] && [ $composed = true ]; then
-  echo "run_testbench: --composed runs the simulator; not with --driver" >&2; exit 2
+if [ $composed = true ] && { [ $driver = true ] || [ $realtime = true ]; }; then
+  echo "run_testbench: --composed runs the lock-step simulator; not with --driver or --realtime" >&2; exit 2
+fi
+if [ $driver = true ] && [ $realtime = true ]; then
+  echo "run_testbench: --realtime runs the simulator; --driver the bench: choose one" >&2; exit 2
 fi
 if [ $driver = false ] && { [ $fake = true ] || [ -n "$sysfs_root" ]; }; then
   echo "run_testbench: --fake-device and --sysfs-root need --driver" >&2; exit 2
@@ -139,46 +147,56 @@ if [ $composed = true ]; then   # one process, logged as the supervisor (it ends
   start supervisor emv_bringup composed --ros-args --params-file "$config" \
     -p "sensor_noise:=$noise" "${plant_args[@]}" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
     -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
-elif [ $driver = true ]; then   # real time: every node at the driver's sample period
-  plant=driver
-  # the fast transport is for lock-step; against the real-time driver it answered
-  # only about a fifth of the measurements (README, Hardware driver)
-  export EMV_TRANSPORT=${EMV_TRANSPORT:-stock}
+elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: hardware + controller
+  plant=loop
   timing=(-p "sample_time:=$sample_time")
-  driver_args=(--ros-args --params-file "$root/ros2_ws/install/emv_plant/share/emv_plant/config/driver.yaml"
-               -p "model:=$model" "${timing[@]}")
-  if [ $fake = true ]; then
-    if [ -z "$sysfs_root" ]; then   # a tmpfs: the fake replaces its files every sample
-      tmpbase=/dev/shm; [ -d "$tmpbase" ] || tmpbase=${TMPDIR:-/tmp}
-      sysfs_root=$(mktemp -d "$tmpbase/emv-fake.XXXXXX")
-      trap 'rm -rf "$sysfs_root"' EXIT
+  loop_args=(--ros-args -p "controller:=$controller" -p "model:=$model" "${timing[@]}")
+  if [ $realtime = true ]; then
+    start loop emv_controller realtime_loop "${loop_args[@]}" -p hardware:=simulator \
+      -p "sensor_noise:=$noise" "${plant_args[@]}"
+  else
+    # the driver's defaults first: the options above override them
+    loop_args=(--ros-args --params-file "$root/ros2_ws/install/emv_plant/share/emv_plant/config/driver.yaml"
+               "${loop_args[@]:1}" -p hardware:=driver)
+    if [ $fake = true ]; then
+      if [ -z "$sysfs_root" ]; then   # a tmpfs: the fake replaces its files every sample
+        tmpbase=/dev/shm; [ -d "$tmpbase" ] || tmpbase=${TMPDIR:-/tmp}
+        sysfs_root=$(mktemp -d "$tmpbase/emv-fake.XXXXXX")
+        trap 'rm -rf "$sysfs_root"' EXIT
+      fi
+      fake_summary=$out/device.json
+      start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
+        --step "$(awk -v t="$sample_time" 'BEGIN { print (t < 1e-4 ? t : 1e-4) }')" \
+        --summary "$fake_summary" \
+        --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
+      for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
+      # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes
+      loop_args+=(-p direction:=sysfs -p current_limit:=24.0 -p watchdog_timeout:=0.25)
     fi
-    start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
-      --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
-    for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
-    # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes
-    driver_args+=(-p direction:=sysfs -p current_limit:=24.0 -p watchdog_timeout:=0.25)
+    [ -n "$sysfs_root" ] && loop_args+=(-p "root:=$sysfs_root")
+    # the guard (README, Safety) runs the loop as its child, reads its outputs from these
+    # arguments, and switches them off when the loop dies or stalls; the loop keeps its
+    # scheduling (at SCHED_FIFO it would starve the publisher and the other nodes)
+    driver_cmd=("$(installed emv_controller realtime_loop)" "${loop_args[@]}")
+    start loop emv_plant guard --node realtime_loop --stall-limit 0.5 --driver-priority 0 "${driver_cmd[@]}"
   fi
-  [ -n "$sysfs_root" ] && driver_args+=(-p "root:=$sysfs_root")
-  # the guard (README, Safety) runs the driver as its child, reads its outputs from these
-  # arguments, and switches them off when the driver dies or its sampling loop stalls;
-  # driver_node's loop blocks up to 0.4 s in a FastDDS publish while nodes are discovered;
-  # the driver keeps its scheduling (at SCHED_FIFO it took the controller's CPU here)
-  driver_cmd=("$(installed emv_plant driver_node)" "${driver_args[@]}")
-  start driver emv_plant guard --stall-limit 0.5 --driver-priority 0 "${driver_cmd[@]}"
 else
   start plant emv_plant plant_node --ros-args --params-file "$config" -p "sensor_noise:=$noise" \
     "${plant_args[@]}"
 fi
-if [ $composed = false ]; then
-  # in real time a controller withholding its answers between events would trip the watchdog
-  start controller emv_controller controller_node --ros-args --params-file "$config" \
-    -p "controller:=$controller" "${timing[@]}" ${timing[@]:+-p wait_for_supervisor:=false}
+if [ $plant = loop ]; then   # the loop is the controller; the supervisor waits for its status
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
-    -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
+    -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" -p controller_node:=realtime_loop \
     -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
-    ${timing[@]:+-p plant_truth:=false}
-  watched[0]=$plant
+    -p "plant_truth:=$realtime"
+  watched=(loop recorder)
+fi
+if [ $composed = false ] && [ $plant = plant ]; then   # lock-step: plant and controller nodes
+  start controller emv_controller controller_node --ros-args --params-file "$config" \
+    -p "controller:=$controller"
+  start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
+    -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
 fi
 
 # no errexit while monitoring: a Ctrl-C also interrupts whatever the loop runs
@@ -224,7 +242,7 @@ fi
 echo "run_testbench: analysing $out/bag"
 analyze_status=0
 "$root/ros2_ws/install/emv_bringup/lib/emv_bringup/analyze" "$out/bag" --out "$out" \
-  --model "$model" --controller "$controller" || analyze_status=$?
+  --model "$model" --controller "$controller" ${fake_summary:+--device "$fake_summary"} || analyze_status=$?
 [ $pwm_status -ne 0 ] && exit $pwm_status
 [ $interrupted -eq 1 ] && exit 130
 [ $status -ne 0 ] && exit $status

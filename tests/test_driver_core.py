@@ -476,11 +476,11 @@ def test_an_exception_trips_and_disables_the_pwm(tmp_path):
     set_raw(root, 2, 32768)
     d.read(0.0)
     d.write(0, 40.0, 40.0, 0.0)
-    os.remove(f'{root}/{IIO}/in_voltage0_raw')   # the position ADC vanishes
-    with pytest.raises(FileNotFoundError):
+    set_raw(root, 0, 'EIO')   # the position ADC fails (its file is kept open: no vanishing)
+    with pytest.raises(ValueError):
         d.read(0.001)
     assert [pwm_state(root, ch)['enable'] for ch in (0, 1)] == ['0', '0']
-    assert log[-1].startswith('SAFETY TRIP exception: FileNotFoundError')
+    assert log[-1].startswith('SAFETY TRIP exception: ValueError')
     assert d.status()['fault'].startswith('exception')
 
 
@@ -570,7 +570,7 @@ def test_the_shipped_configuration_is_valid(tmp_path):
     config = os.path.join(os.path.dirname(__file__), '..', 'ros2_ws', 'src', 'emv_plant',
                           'config')
     with open(os.path.join(config, 'driver.yaml')) as f:
-        params = yaml.safe_load(f)['driver_node']['ros__parameters']
+        params = yaml.safe_load(f)['/**']['ros__parameters']
     params.update(root=root, calibration_file=os.path.join(config, params['calibration_file']))
     p = check(params)
     assert p['mode'] == 'realtime' and p['voltage_limit'] == p['supply_voltage'] > 0.0

@@ -222,12 +222,12 @@ def test_an_exception_disables_the_pwm_and_is_logged(root, ros_context):
     static_tree(root)
     proc, client, _ = _drive_and_enable(root, ros_context.get_domain_id(), ros_context)
     try:
-        os.remove(f'{root}/{IIO}/in_voltage1_raw')   # a current ADC vanishes
+        write_attr(f'{root}/{IIO}/in_voltage1_raw', 'EIO')   # a current ADC fails
         out = proc.communicate(timeout=20)[0]
     finally:
         client.destroy_node()
     assert proc.returncode != 0
-    assert 'SAFETY TRIP exception: FileNotFoundError' in out
+    assert 'SAFETY TRIP exception: ValueError' in out
     assert enabled(root) == ['0', '0']
 
 

@@ -24,5 +24,6 @@ setup(
         'compare_controllers = emv_controller.comparison:main',
         'controller_node = emv_controller.controller_node:main',
         'open_loop_node = emv_controller.open_loop_node:main',
+        'realtime_loop = emv_controller.realtime_node:main',
     ]},
 )

@@ -23,18 +23,24 @@ from emv_plant.contract import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFO
                                 MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_plant.models import make_model
 
-__all__ = ['Run', 'load', 'summarise', 'write_outputs']
+__all__ = ['Run', 'SOFT', 'add_device_truth', 'arrivals', 'load', 'summarise', 'write_outputs']
+
+#: a soft landing: |impact velocity| below this (m/s)
+SOFT = 0.1
 
 #: what a bag holds for analysis; ``plant``: the plant node's ready summary (its
-#: deviation from the design model among it) and its last reported resistance factor
+#: deviation from the design model among it) and its last reported resistance factor;
+#: ``loop``: the real-time loop's last statistics (empty in lock-step)
 Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
-                       'measured plant')
+                       'measured plant loop')
+# the node whose /diagnostics carry the real-time loop's statistics (loop_*)
+_LOOP_NODE = 'realtime_loop'
 
 
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
     records, contacts, truth, live, ffs, measured = [], [], [], [], [], []
-    counts, plant = {}, {}
+    counts, plant, loop = {}, {}, {}
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
@@ -63,10 +69,13 @@ def load(bag):
                     plant.update({kv.key: kv.value for kv in msg.values})
             elif conn.topic == DIAGNOSTICS:
                 for status in msg.status:
-                    if status.hardware_id == 'plant_node':
-                        values = {kv.key: kv.value for kv in status.values}
-                        if 'resistance_factor' in values:
-                            plant['resistance_factor_end'] = values['resistance_factor']
+                    values = {kv.key: kv.value for kv in status.values}
+                    if status.hardware_id == 'plant_node' and 'resistance_factor' in values:
+                        plant['resistance_factor_end'] = values['resistance_factor']
+                    elif status.hardware_id == _LOOP_NODE:
+                        loop = {k[len('loop_'):]: _number(v) for k, v in values.items()
+                                if k.startswith('loop_')}
+                        loop['dropped_samples'] = _number(values.get('dropped_samples', 'nan'))
             elif conn.topic == FEEDFORWARD.topic:
                 header, u_pre, y_r = FEEDFORWARD.unpack(msg)
                 ffs.append((header, [float(u) for (u,) in u_pre], [float(y) for (y,) in y_r]))
@@ -79,11 +88,51 @@ def load(bag):
     rows = next((rows for _, rows in records if len(rows) > 1), None)
     t = EVENT_RECORD.samples.i_t
     sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
-    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop)
 
 
-def summarise(run, model='', controller=''):
-    """summary.json content: ``{model, controller, cycles: [...], ...}`` (CONTRACT.md)."""
+def _number(text):
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def arrivals(contacts, seat):
+    """The first of each run of ``contacts`` (``{t, v, seat}``, time order) on
+    one seat, the armature starting on ``seat``: its arrivals on the other
+    seat (the rest are bounces, or a miss caught back on the seat it left)."""
+    out = []
+    for c in contacts:
+        if c['seat'] != seat:
+            out.append(c)
+            seat = c['seat']
+    return out
+
+
+def add_device_truth(summary, records, device):
+    """Judge a fake-device run by the device's truth: each event that ended on
+    its target seat gets the next arrival there as ``true_contact_velocity``
+    (the sensors' figure stays in ``contact_velocity``); ``device`` (the
+    fake's JSON summary) goes in without its contact list."""
+    if records:
+        first = int(records[0][0][EVENT_RECORD.header.i_event])
+        todo = iter(arrivals(device['contacts'], -first))
+    for c, (header, _) in zip(summary['cycles'], records):
+        event = int(header[EVENT_RECORD.header.i_event])
+        hit = next(todo, None) if int(header[EVENT_RECORD.header.i_seat]) == event else None
+        c['true_contact_velocity'] = None if hit is None else hit['v']
+    true = sorted(abs(c['true_contact_velocity']) for c in summary['cycles']
+                  if c['true_contact_velocity'] is not None)
+    summary['true_median_abs_contact_velocity'] = true[len(true) // 2] if true else None
+    summary['true_soft'] = sum(v < SOFT for v in true)
+    summary['device'] = dict({k: v for k, v in device.items() if k != 'contacts'},
+                             impacts=len(device['contacts']))
+
+
+def summarise(run, model='', controller='', device=None):
+    """summary.json content: ``{model, controller, cycles: [...], ...}`` (CONTRACT.md);
+    ``device``: a fake device's JSON summary (:func:`add_device_truth`)."""
     if run.truth:
         seats = [(t, seat) for t, seat, *_ in run.truth]
     else:
@@ -99,13 +148,20 @@ def summarise(run, model='', controller=''):
                           gas.get(int(header[0]), 0.0))
         cycles.append(m)
     soft = [abs(c['contact_velocity']) for c in cycles if c['contact_velocity'] is not None]
-    return {
+    summary = {
         'model': model, 'controller': controller, 'plant': run.plant, 'cycles': cycles,
         'landed': sum(c['landed'] for c in cycles), 'missed': sum(not c['landed'] for c in cycles),
+        # landed, but the sensors cannot tell the impact velocity honestly (never called soft)
+        'unknown_contact_velocity': sum(c['landed'] and c['contact_velocity'] is None
+                                        for c in cycles),
         'last_contact_velocity': cycles[-1]['contact_velocity'] if cycles else None,
         'median_abs_contact_velocity': sorted(soft)[len(soft) // 2] if soft else None,
         'topic_counts': run.counts,
+        'loop': run.loop,
     }
+    if device is not None:
+        add_device_truth(summary, run.records, device)
+    return summary
 
 
 def agrees_with_live(summary, live, tol=1e-9):

@@ -56,8 +56,11 @@ def outcome(metrics, late):
     """Classify an event from its metrics: ``on_time`` (landed within ``late``
     seconds of travel), ``late`` (landed after it: it ran out of energy near
     the seat and was pulled in after a stall), ``bounced`` (hit the seat, not
-    held), ``short`` (a miss that never reached the seat)."""
+    held), ``short`` (a miss that never reached the seat), ``unknown``
+    (landed, but the sensors could not tell the impact velocity honestly)."""
     v, travel = metrics['contact_velocity'], metrics['travel_time']
+    if metrics['landed'] and v is None and metrics.get('contact_velocity_bound'):
+        return Outcome('unknown', None)
     if metrics['landed'] and v is not None:
         kind = 'on_time' if travel is not None and travel <= late else 'late'
     else:
@@ -144,7 +147,10 @@ class EnergyLoop:
 
     def update(self, level, result):
         """Learn from an event run at ``level`` (V) with :class:`Outcome` ``result``;
-        returns a dict of what happened."""
+        returns a dict of what happened (nothing learned when the impact
+        velocity is unknown)."""
+        if result.kind == 'unknown':
+            return {'reason': result.kind, 'level': self.level}
         self._age()
         if result.kind in ('late', 'short') or bounced_soft(result, self.v_target):
             self.lo = (level, 0)

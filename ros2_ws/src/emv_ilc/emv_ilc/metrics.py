@@ -40,18 +40,53 @@ def leave_time(truth, origin, t_from):
     return None
 
 
-def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
-    """``[(t, v, seat)]`` of the event's impact as the position sensor saw it, or ``[]``.
+#: the truth-free impact velocity is given where the velocity changes by at most
+#: this much (m/s, or this share of it) within the last sample before the seat
+IMPACT_TOLERANCE, IMPACT_SHARE = 0.02, 0.1
 
-    Without a simulator's /emv/plant_contact (real hardware): the first sample
-    within ``gap`` of the target seat, and the velocity of the step into it
-    (sample resolution, sensor noise included).
+
+def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
+    """``[(t, v, seat, bound)]`` of the event's impact as the sensors saw it, or ``[]``.
+
+    Without a simulator's /emv/plant_contact (real hardware).  The contact
+    sample is the first within ``gap`` of the target seat.  The velocity is
+    the inner loop's estimate (``v_hat``; the position's difference quotient
+    where the core has none) at the last sample in flight, carried to the
+    seat with its change over that sample (constant acceleration over the
+    remaining distance).  ``bound`` is that change: how far the velocity can
+    move between the last sample and the impact.  Where it exceeds
+    :data:`IMPACT_TOLERANCE` and :data:`IMPACT_SHARE` of the velocity, the
+    sample period is too coarse for an honest figure: ``v`` is None
+    (unknown), never a guess.
     """
     event = int(header[H.i_event])
-    for prev, row in zip(rows, rows[1:]):
-        if event * row[S.i_y] >= y_seat - gap:
-            dt = row[S.i_t] - prev[S.i_t]
-            return [(row[S.i_t], (row[S.i_y] - prev[S.i_y]) / dt, event)] if dt > 0 else []
+    dt = rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0
+
+    def velocity(j):
+        v = rows[j][S.i_v_hat]
+        if math.isfinite(v) or j < 1:
+            return v
+        return (rows[j][S.i_y] - rows[j - 1][S.i_y]) / dt
+
+    for k in range(2, len(rows)):
+        if event * rows[k][S.i_y] < y_seat - gap:
+            continue
+        if not dt > 0.0:
+            return []
+        v1, v0 = velocity(k - 1), velocity(k - 2)
+        bound = abs(v1 - v0)
+        if not (math.isfinite(v1) and math.isfinite(bound)):
+            return [(rows[k][S.i_t], None, event, None)]
+        y = rows[k - 1][S.i_y_hat]
+        if not math.isfinite(y):
+            y = rows[k - 1][S.i_y]
+        left = max(y_seat - event * y, 0.0)          # distance to the seat (m)
+        a = event * (v1 - v0) / dt                   # towards the seat (m/s^2)
+        speed = event * v1
+        reach = speed * speed + 2.0 * a * left       # (speed at the seat)^2
+        v = event * math.sqrt(reach) if speed > 0.0 and reach > 0.0 else v1
+        honest = bound <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(v))
+        return [(rows[k][S.i_t], v if honest else None, event, bound)]
     return []
 
 
@@ -68,7 +103,7 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
     t_release = rows[0][S.i_t] if rows else math.nan
     k_rec = int(header[H.i_recover_index])
     t_end = rows[k_rec][S.i_t] if 0 <= k_rec < len(rows) else math.inf
-    impact = next(((t, v) for t, v, seat in contacts
+    impact = next(((t, v, *bound) for t, v, seat, *bound in contacts
                    if seat == event and t_release - 1e-12 <= t < t_end), None)
     err = [r[S.i_y] - r[S.i_y_d] for r in rows if math.isfinite(r[S.i_y_d])]
     energy = sum(r[S.i_u_l] * r[S.i_i_l] + r[S.i_u_u] * r[S.i_i_u] for r in rows) * sample_time
@@ -88,4 +123,6 @@ def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_forc
         'gas_force_peak': gas_force_peak,
         'recovered': k_rec >= 0 and int(header[H.i_seat]) != 0,
         'contact_time': None if impact is None else impact[0] - t_release,
+        # truth-free figures: how far the impact velocity may be off (None: from truth)
+        'contact_velocity_bound': impact[2] if impact is not None and len(impact) > 2 else None,
     }

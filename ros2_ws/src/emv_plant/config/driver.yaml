@@ -2,7 +2,7 @@
 # A relative calibration_file is looked up in the working folder, then in this
 # package's config folder.  0 for supply_voltage / voltage_limit / supply_min
 # selects the model's rig supply / that supply / half of it.
-driver_node:
+/**:                              # driver_node or realtime_loop (hardware:=driver)
   ros__parameters:
     root: /                      # prefix of /sys and /dev (a fake tree for fake_device)
     calibration_file: calibration_example.yaml

@@ -16,6 +16,7 @@ as 0 V (counted).
 """
 
 import math
+import os
 from collections import Counter
 
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
@@ -36,6 +37,18 @@ __all__ = ['Driver', 'FLUX_SOURCES', 'PARAMETERS', 'check']
 _LATENCY_WINDOW = 256   # samples a command may lag its measurement and still be timed
 
 
+def _resolve(path):
+    """A relative calibration file: the working folder, else this package's config."""
+    if os.path.isabs(path) or os.path.exists(path) or not path:
+        return path
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        shared = os.path.join(get_package_share_directory('emv_plant'), 'config', path)
+    except (ImportError, LookupError, ValueError):
+        return path
+    return shared if os.path.exists(shared) else path
+
+
 def check(values):
     """Validate driver_node parameters; load the calibration; fill defaults.
 
@@ -47,6 +60,7 @@ def check(values):
     p['supply_voltage'] = p['supply_voltage'] or model.default_supply
     p['voltage_limit'] = p['voltage_limit'] or p['supply_voltage']
     p['supply_min'] = p['supply_min'] or 0.5 * p['supply_voltage']
+    p['calibration_file'] = _resolve(p['calibration_file'])
     try:
         cal = load_calibration(p['calibration_file'])
     except ValueError as err:
@@ -254,6 +268,7 @@ class Driver:
         lines = [line for line in [c.line for c in self.coils] + [self.beacon]
                  if line is not None]
         return attempt([c.off for c in self.coils] + [line.release for line in lines] +
+                       [c.pwm.close for c in self.coils] +
                        [x.close for x in (self.adc, self.link) if x is not None])
 
     def status(self):

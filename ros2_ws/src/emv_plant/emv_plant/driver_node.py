@@ -19,7 +19,6 @@ Run: ``ros2 run emv_plant driver_node --ros-args --params-file config/driver.yam
 (or ``install/emv_plant/lib/emv_plant/driver_node`` where no ``ros2`` CLI exists).
 """
 
-import os
 import signal
 import sys
 import threading
@@ -43,18 +42,6 @@ __all__ = ['DriverNode', 'main']
 _LOG_THROTTLE = 1.0   # s between repeated warnings of one kind
 
 
-def _resolve(path):
-    """A relative calibration file: the working folder, else this package's config."""
-    if os.path.isabs(path) or os.path.exists(path) or not path:
-        return path
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        shared = os.path.join(get_package_share_directory('emv_plant'), 'config', path)
-    except (ImportError, LookupError, ValueError):
-        return path
-    return shared if os.path.exists(shared) else path
-
-
 class DriverNode(Node):
     """Translate between the wire and :class:`emv_plant.driver.Driver`.
 
@@ -64,7 +51,6 @@ class DriverNode(Node):
     def __init__(self, write=write_attr, **node_kwargs):
         super().__init__('driver_node', **node_kwargs)
         values = declare_specs(self, PARAMETERS)
-        values['calibration_file'] = _resolve(values['calibration_file'])
         self.params = check(values)
         link = Link.from_environment()
         try:

@@ -25,7 +25,7 @@ PARAMETERS = (
          lambda x: isinstance(x, str) and x != '', 'ADC channels and their calibration'),
     Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'actuator model: flux map (seed 002 Eq. 19 / seed 003 Eq. 20) and default supply'),
-    Spec('sample_time', 1.0e-3, '[1e-4, 0.01] s', finite(1.0e-4, 0.01),
+    Spec('sample_time', 1.0e-3, '[2e-5, 0.01] s', finite(2.0e-5, 0.01),
          'period of the measurement timer (wall clock)'),
     Spec('mode', 'realtime', 'realtime', one_of('realtime'),
          'a driver runs on the wall clock only'),

@@ -17,8 +17,10 @@ time; 0 V: released at that instant, the seed papers' idealisation).
 
 Run: ``fake_device --root /tmp/bench --calibration calibration_example.yaml``
 (``ros2 run emv_plant fake_device ...``); it writes ``<root>/fake_device.ready``
-once the tree exists.  No ROS: it speaks only files.  Put the tree on a
-tmpfs (``/dev/shm``): on a disk every replaced file costs journal writes.
+once the tree exists.  No ROS: it speaks only files, kept open and written
+in place after start-up as the driver does (:class:`emv_plant.sysfs.Attribute`).
+Put the tree on a tmpfs (``/dev/shm``): on a disk every write costs journal
+writes.
 """
 
 import argparse
@@ -33,8 +35,9 @@ from emv_plant.calibration import load_calibration
 from emv_plant.driver import PARAMETERS
 from emv_plant.iio import device_path
 from emv_plant.models import MODELS, make_model
+from emv_plant.realtime import Timing
 from emv_plant.simulator import Simulator
-from emv_plant.sysfs import read_attr, under
+from emv_plant.sysfs import Attribute, under
 
 __all__ = ['FakeDevice', 'main', 'make_tree']
 
@@ -42,10 +45,12 @@ _DEFAULTS = {s.name: s.default for s in PARAMETERS}
 READY = 'fake_device.ready'
 _PWM_FILES = {'period': '0', 'duty_cycle': '0', 'enable': '0', 'polarity': 'normal'}
 _GPIO_FILES = {'direction': 'in', 'value': '0'}
+# samples one iteration integrates at most; beyond, the fake has fallen behind
+_MAX_CATCH_UP = 1000
 
 
 def _put(path, text):
-    """Replace the file at ``path`` whole (a reader never sees half a value)."""
+    """Create (or replace) the file at ``path`` whole: the tree's set-up."""
     tmp = f'{path}.tmp'
     with open(tmp, 'w') as f:
         f.write(text)
@@ -110,7 +115,15 @@ class FakeDevice:
         self.contacts = []
         self.t0 = None
         self.iterations = 0
+        self.poll_period = Timing('poll_period')
+        self._last_poll = None
+        #: most samples one iteration had to integrate, and iterations that fell
+        #: more than _MAX_CATCH_UP samples behind (the rest of those samples is lost)
+        self.most_behind = 0
+        self.lost_samples = 0
+        self._now = None
         self._raw = {}
+        self._open = {}         # path -> Attribute
         seat = 1 if initial_state == 'closed' else -1
         self.write_adc(self.model.seated_state(seat, 0.0))
         _put(f'{root}/{READY}', str(os.getpid()))
@@ -120,12 +133,30 @@ class FakeDevice:
                                          _PWM_FILES),
                                         (f'{self.gpio}/export', f'{self.gpio}/gpio{{}}',
                                          _GPIO_FILES)):
-            text = read_attr(export) if os.path.exists(export) else ''
+            attr = self._file(export, writable=True)
+            text = attr.read() if attr else ''
             if text:
                 folder = template.format(int(text))
                 if not os.path.isdir(folder):
                     _files(folder, files)
-                _put(export, '')
+                attr.clear()
+
+    def _file(self, path, writable=False):
+        """The file at ``path`` kept open (None while it does not exist): its
+        writers write it in place, so a kept descriptor sees every value."""
+        attr = self._open.get(path)
+        if attr is None:
+            try:
+                attr = self._open[path] = Attribute(path, writable)
+            except FileNotFoundError:
+                return None
+        return attr
+
+    def _read(self, path):
+        attr = self._file(path)
+        if attr is None:
+            raise FileNotFoundError(path)
+        return attr.read()
 
     def voltages(self):
         """``(u_l, u_u, enabled_l, enabled_u)``: coil voltages the PWM (and
@@ -133,18 +164,18 @@ class FakeDevice:
         out, enabled = [], [False, False]
         for k, path in enumerate(self.pwm):
             try:
-                if read_attr(f'{path}/enable') != '1':
+                if self._read(f'{path}/enable') != '1':
                     out.append(0.0)
                     continue
                 enabled[k] = True
-                duty = int(read_attr(f'{path}/duty_cycle')) / int(read_attr(f'{path}/period'))
+                duty = int(self._read(f'{path}/duty_cycle')) / int(self._read(f'{path}/period'))
             except (OSError, ValueError, ZeroDivisionError):
                 out.append(0.0)
                 continue
             negative = False
             if self.lines is not None:
-                value = f'{self.gpio}/gpio{self.lines[k]}/value'
-                negative = os.path.exists(value) and read_attr(value) == '1'
+                value = self._file(f'{self.gpio}/gpio{self.lines[k]}/value')
+                negative = value is not None and value.read() == '1'
             out.append(-duty * self.supply if negative else duty * self.supply)
         return out[0], out[1], enabled[0], enabled[1]
 
@@ -159,12 +190,16 @@ class FakeDevice:
         for name, c in self.cal.items():
             raw = min(max(round(c.calibration.inverse(values[name]) * 1e3 / self.scale), 0), top)
             if self._raw.get(name) != raw:   # only what changed
-                _put(f'{device_path(self.root, c.device)}/in_voltage{c.channel}_raw', str(raw))
+                self._file(f'{device_path(self.root, c.device)}/in_voltage{c.channel}_raw',
+                           writable=True).write(raw)
                 self._raw[name] = raw
 
     def poll(self, now):
         """One iteration at ``now`` (s, monotonic): exports, PWM, integrate, ADC."""
         self.iterations += 1
+        if self._last_poll is not None:
+            self.poll_period.add(now - self._last_poll)
+        self._last_poll = self._now = now
         self._exports()
         u_l, u_u, on_l, on_u = self.voltages()
         u = (u_l, u_u)
@@ -174,9 +209,14 @@ class FakeDevice:
                 return
             self.sim = Simulator(self.model, self.step, self.initial_state)
             self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
-            self.t0 = now
+            self.t0 = self._started_at = now
         due = int((now - self.t0) / self.step)
-        for _ in range(min(due - self.sim.n, 1000)):
+        behind = due - self.sim.n
+        self.most_behind = max(self.most_behind, behind)
+        if behind > _MAX_CATCH_UP:     # lost: the clock moves on without them
+            self.lost_samples += behind - _MAX_CATCH_UP
+            self.t0 += (behind - _MAX_CATCH_UP) * self.step
+        for _ in range(min(behind, _MAX_CATCH_UP)):
             for c in self.sim.step(*u):
                 self.contacts.append(c)
                 print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
@@ -186,10 +226,18 @@ class FakeDevice:
     def summary(self):
         """What happened, for the caller (JSON-serialisable)."""
         sim = self.sim
+        wall = self._now - self._started_at if sim else 0.0
+        poll = self.poll_period.figures()
         return {'contacts': [{'t': c.t, 'v': c.v, 'seat': c.seat} for c in self.contacts],
                 'seat': sim.seat if sim else (1 if self.initial_state == 'closed' else -1),
                 'y': sim.state[0] if sim else math.nan, 't': sim.t if sim else 0.0,
-                'iterations': self.iterations}
+                'iterations': self.iterations, 'step': self.step,
+                # its own real time: simulated over wall time, and how far it fell behind
+                'realtime_factor': sim.t / wall if wall > 0.0 else None,
+                'most_behind_samples': self.most_behind, 'lost_samples': self.lost_samples,
+                'poll_period_p50_s': poll['poll_period_p50_s'],
+                'poll_period_p99_s': poll['poll_period_p99_s'],
+                'poll_period_max_s': poll['poll_period_max_s']}
 
 
 def main(argv=None):
@@ -206,7 +254,9 @@ def main(argv=None):
                     default=(_DEFAULTS['pwm_channel_l'], _DEFAULTS['pwm_channel_u']))
     ap.add_argument('--direction-lines', type=int, nargs=2, default=None,
                     help='sysfs GPIO lines of the lower / upper coil (H-bridge)')
-    ap.add_argument('--poll', type=float, default=3.0e-4, help='s between iterations')
+    ap.add_argument('--poll', type=float, default=0.0,
+                    help='s slept between iterations (0: none, as fast as it can)')
+    ap.add_argument('--summary', help='also write the JSON summary to this file')
     a = ap.parse_args(argv)
     try:
         cal = load_calibration(a.calibration)
@@ -223,7 +273,11 @@ def main(argv=None):
     while not stop:
         dev.poll(time.monotonic())
         time.sleep(a.poll)
-    print('fake_device summary: ' + json.dumps(dev.summary()), flush=True)
+    summary = json.dumps(dev.summary())
+    print('fake_device summary: ' + summary, flush=True)
+    if a.summary:
+        with open(a.summary, 'w') as f:
+            f.write(summary + '\n')
     return 0
 
 

@@ -20,7 +20,7 @@ import glob
 import os
 import re
 
-from emv_plant.sysfs import read_attr, under, write_attr
+from emv_plant.sysfs import Attribute, read_attr, under, write_attr
 
 __all__ = ['BufferedAdc', 'ScanElement', 'SysfsAdc', 'device_path', 'parse_type']
 
@@ -48,19 +48,26 @@ class SysfsAdc:
     """``channels`` = ``[(device, channel), ...]`` read through sysfs."""
 
     def __init__(self, root, channels):
-        self.paths, self.factors = [], []
-        for device, channel in channels:
-            dev = device_path(root, device)
-            scale, offset = _scale_offset(dev, channel)
-            self.paths.append(f'{dev}/in_voltage{channel}_raw')
-            self.factors.append((offset, scale * 1e-3))
+        self.attrs, self.factors = [], []
+        try:
+            for device, channel in channels:
+                dev = device_path(root, device)
+                scale, offset = _scale_offset(dev, channel)
+                self.attrs.append(Attribute(f'{dev}/in_voltage{channel}_raw'))
+                self.factors.append((offset, scale * 1e-3))
+        except BaseException:
+            self.close()
+            raise
 
     def read(self):
         """Voltages (V) of the channels, in order."""
-        return [(int(read_attr(p)) + off) * k for p, (off, k) in zip(self.paths, self.factors)]
+        return [(int(a.read()) + off) * k for a, (off, k) in zip(self.attrs, self.factors)]
 
     def close(self):
-        """Nothing to release."""
+        """Release the channels' files."""
+        for a in self.attrs:
+            a.close()
+        self.attrs = []
 
 
 class ScanElement:

@@ -13,11 +13,13 @@ except by :meth:`PwmChannel.off_steps`, the guard's switch-off of a channel
 another process drove.
 """
 
-from emv_plant.sysfs import export, read_attr, under, write_attr
+from emv_plant.sysfs import Attribute, export, read_attr, under, write_attr
 
 __all__ = ['PwmChannel']
 
 POLARITIES = ('normal', 'inversed')
+# attributes written every sample, kept open
+_HOT = ('duty_cycle', 'enable')
 
 
 class PwmChannel:
@@ -46,11 +48,26 @@ class PwmChannel:
         self.period = period_ns
         self.polarity = polarity
         self._write = write
+        # the per-sample attributes kept open (emv_plant.sysfs), unless a test records
+        self._open = {} if write is write_attr else None
         self.duty_ns = None
         self.enabled = None
 
     def _set(self, name, value):
-        self._write(f'{self.path}/{name}', value)
+        if self._open is None or name not in _HOT:
+            self._write(f'{self.path}/{name}', value)
+            return
+        attr = self._open.get(name)
+        if attr is None:
+            attr = self._open[name] = Attribute(f'{self.path}/{name}', writable=True)
+        attr.write(value)
+
+    def close(self):
+        """Release the attributes kept open (the channel stays as it is)."""
+        for attr in (self._open or {}).values():
+            attr.close()
+        if self._open:
+            self._open.clear()
 
     def setup(self, export_timeout=2.0):
         """Export the channel (retrying while udev sets permissions) and set

@@ -1,15 +1,21 @@
 """Reading and writing Linux sysfs attributes under a configurable root
 (``/`` on a bench, a temporary folder in tests).
 
-An attribute is opened, read or written whole and closed each time: that
-works for sysfs (which regenerates an attribute on every read from offset 0)
-and for the regular files of a fake tree (whose writers replace them whole).
+Set-up paths open, read or write an attribute whole and close it each time
+(:func:`read_attr`, :func:`write_attr`).  The per-sample path keeps its few
+attributes open (:class:`Attribute`): a read is ``pread`` at offset 0 (sysfs
+regenerates an attribute on every read from offset 0), a write is ``pwrite``
+of the value and a newline at offset 0 (sysfs stores take a trailing
+newline).  Opening and closing cost about 20 us per attribute here, a fifth
+of a 10 kHz sample.  A fake tree's regular files are written in place the
+same way; a shorter value leaves old bytes after its newline, so every
+reader takes the first line only.
 """
 
 import os
 import time
 
-__all__ = ['export', 'read_attr', 'under', 'write_attr']
+__all__ = ['Attribute', 'export', 'read_attr', 'under', 'write_attr']
 
 
 def under(root, path):
@@ -18,15 +24,40 @@ def under(root, path):
 
 
 def read_attr(path):
-    """Text of the attribute at ``path``, stripped."""
+    """Text of the attribute at ``path``: its first line, stripped."""
     with open(path) as f:
-        return f.read().strip()
+        return f.readline().strip()
 
 
 def write_attr(path, value):
     """Write ``value`` (str or int) to the attribute at ``path``."""
     with open(path, 'w') as f:
         f.write(str(value))
+
+
+class Attribute:
+    """One attribute kept open for reads and writes at offset 0 (module docstring)."""
+
+    _SIZE = 64    # bytes read: every attribute of the bench is shorter
+
+    def __init__(self, path, writable=False):
+        self.path = path
+        self.fd = os.open(path, os.O_RDWR if writable else os.O_RDONLY)
+
+    def read(self):
+        """The first line, stripped."""
+        return os.pread(self.fd, self._SIZE, 0).split(b'\n', 1)[0].decode().strip()
+
+    def write(self, value):
+        """Store ``value`` (str or int)."""
+        os.pwrite(self.fd, f'{value}\n'.encode(), 0)
+
+    def clear(self):
+        """Empty the file (a fake tree's export files)."""
+        os.ftruncate(self.fd, 0)
+
+    def close(self):
+        os.close(self.fd)
 
 
 def export(export_path, number, ready_path, timeout=2.0, poll=0.01, write=write_attr):

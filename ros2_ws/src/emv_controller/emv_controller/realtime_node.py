@@ -1,0 +1,298 @@
+"""realtime_loop: the inner loop and the hardware in one process, on one loop.
+
+As in ros2_control, the hardware interface (:mod:`emv_plant.hardware`: the
+driver's sysfs PWM + IIO, or the simulator as a real-time HIL plant) and the
+controller share one thread that reads, updates and writes every sample on
+absolute deadlines (:mod:`emv_plant.realtime`).  ROS carries only what
+leaves the loop:
+
+- Out: /emv/measurement and /emv/voltage_command every sample, the event
+  records, and (simulator) /emv/plant_truth, /emv/plant_contact and /clock.
+  The loop hands them to a publisher thread through bounded queues and never
+  waits for DDS: a sample that finds its queue full is dropped from the
+  topics and counted (``dropped_samples``); an event record is never dropped.
+  A thread, not a process: the messages are formed from values the loop
+  already holds, at the cost of sharing the GIL (the loop's switch interval
+  is set short so the publisher never holds it long).
+- In: valve commands, feedforward and the emergency stop are queued by the
+  executor and taken by the loop before its next sample, so the hardware
+  and the controller are touched by the loop thread alone.
+
+Loop statistics (achieved period, missed deadlines, read / update / write /
+publish times) go to /diagnostics, the shutdown line and the readiness
+status's successor on /diagnostics.  Started by ``run_testbench.sh
+--driver`` (through the guard) and ``--realtime`` (simulator); lock-step
+simulation keeps the separate controller_node.
+
+Run: ``ros2 run emv_controller realtime_loop --ros-args -p hardware:=driver
+--params-file emv_plant/config/driver.yaml -p controller:=posflux``.
+"""
+
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64MultiArray
+
+from emv_controller import inner_loop
+from emv_controller.inner_loop import InnerLoop, Rejected
+from emv_plant.contract import (CLOCK, EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+                                MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND,
+                                VOLTAGE_COMMAND)
+from emv_plant.diagnostics import attach_diagnostics
+from emv_plant.hardware import HARDWARE
+from emv_plant.heartbeat import GuardLost, Link
+from emv_plant.lockstep import ArrayPublisher, ClockPublisher
+from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.parameters import Spec, check_specs, finite, one_of
+from emv_plant.plant import Rejected as HardwareRejected
+from emv_plant.readiness import announce_ready
+from emv_plant.realtime import SPIN, Deadlines, LoopStats, run_loop
+
+__all__ = ['LOOP_PARAMETERS', 'RealtimeLoopNode', 'main']
+
+LOOP_PARAMETERS = (
+    Spec('hardware', 'simulator', ' | '.join(HARDWARE), one_of(*HARDWARE),
+         'the hardware interface: the simulator (a real-time HIL plant) or the driver'),
+    Spec('spin_time', SPIN, '[0, 0.01] s', finite(0.0, 0.01),
+         'the last stretch before each deadline that is busy-waited, not slept'),
+    Spec('queue_length', 20000, 'integer in [16, 1000000]',
+         lambda x: type(x) is int and 16 <= x <= 1000000,
+         'samples the publisher thread may lag before samples are dropped from the topics'),
+    Spec('publish_samples', True, 'true | false', one_of(True, False),
+         'publish measurement and voltage command (and truth) every sample; false: only '
+         'event records leave the loop (they hold every sample of an event)'),
+)
+# the GIL switch interval (s): another thread never holds the loop off longer
+_SWITCH_INTERVAL = 5.0e-5
+_PUBLISH_PERIOD = 1.0e-3    # s the publisher thread sleeps when its queues are empty
+_LOG_THROTTLE = 1.0
+
+
+def _specs(hw_specs):
+    """The hardware's parameters, then the inner loop's not named there."""
+    names = {s.name for s in hw_specs}
+    return tuple(hw_specs) + tuple(s for s in inner_loop.PARAMETERS if s.name not in names)
+
+
+class RealtimeLoopNode(Node):
+    """Hardware + inner loop on one real-time thread; the node moves messages."""
+
+    def __init__(self, **node_kwargs):
+        super().__init__('realtime_loop', **node_kwargs)
+        loop_p = check_specs(LOOP_PARAMETERS, declare_specs(self, LOOP_PARAMETERS))
+        hw_specs, check, make = HARDWARE[loop_p['hardware']]
+        values = declare_specs(self, _specs(hw_specs))
+        hw_p = check({s.name: values[s.name] for s in hw_specs})
+        inner_p = check_specs(inner_loop.PARAMETERS,
+                              {s.name: values[s.name] for s in inner_loop.PARAMETERS})
+        self.params = dict(inner_p, **loop_p)
+        self.loop = InnerLoop(inner_p, self._log)
+        link = Link.from_environment() if loop_p['hardware'] == 'driver' else None
+        self.hardware = make(hw_p, self.get_logger().error, link)
+        self.simulated = hasattr(self.hardware, 'truth')
+        self.deadlines = Deadlines(inner_p['sample_time'], spin=loop_p['spin_time'])
+        self.stats = LoopStats(self.deadlines)
+        self.failure = None
+        self.dropped = 0
+        self.hardware_rejected = 0
+        self._inbox = deque()                      # callables for the loop thread
+        n = loop_p['queue_length']
+        self._samples = deque(maxlen=n)            # (measurement, command, truth, contacts)
+        self._records = deque()                    # never dropped
+        self._m_pub = ArrayPublisher(self, MEASUREMENT, EMV_QOS)
+        self._c_pub = ArrayPublisher(self, VOLTAGE_COMMAND, EMV_QOS)
+        self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
+        if self.simulated:
+            self._truth_pub = ArrayPublisher(self, PLANT_TRUTH, EMV_QOS)
+            self._contact_pub = ArrayPublisher(self, PLANT_CONTACT, EMV_QOS)
+            self._clock_pub = ClockPublisher(self, CLOCK, EMV_QOS)
+        self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
+                                 EMV_QOS)
+        self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self._on_valve_command,
+                                 EMV_QOS)
+        self.create_subscription(Bool, EMERGENCY_STOP, self._on_emergency_stop, EMV_QOS)
+        self.diagnostics = attach_diagnostics(self, self.status)
+        self._stop = threading.Event()
+        self._stopped_publishing = threading.Event()
+        self._publisher = threading.Thread(target=self._publish_loop, name='publisher',
+                                           daemon=True)
+        self._thread = threading.Thread(target=self._run, name='realtime_loop', daemon=True)
+        self.get_logger().info(
+            f"{loop_p['hardware']} at T = {inner_p['sample_time']} s, one loop: "
+            f'{self.loop.describe()}; {"guarded" if link else "no guard"}')
+        announce_ready(self, hardware=loop_p['hardware'], **self.loop.ready_summary())
+        self._publisher.start()
+        self._thread.start()
+
+    def _log(self, level, text):
+        getattr(self.get_logger(), level)(text, throttle_duration_sec=_LOG_THROTTLE)
+
+    def _rejected(self, err):
+        self._log('warning', f'rejected ({err.cause}, {self.loop.rejected[err.cause]} so far): '
+                  f'{err}')
+
+    # -- the loop thread --------------------------------------------------------
+
+    def _read(self, now):
+        while self._inbox:
+            self._inbox.popleft()()
+        return self.hardware.read(now)
+
+    def _update(self, m):
+        loop = self.loop
+        try:
+            loop.check(m)
+        except Rejected as err:    # hold the seat; the event (if any) goes on next sample
+            self._rejected(err)
+            return loop.runner.safe_voltages(), None
+        if not loop.synced:       # the first sample: the seat from the position
+            loop.resync(m[MEASUREMENT.i_y])
+        return loop.step(m)
+
+    def _write(self, m, out, now):
+        (u_l, u_u), _ = out
+        try:
+            self.hardware.write(m[MEASUREMENT.i_n], u_l, u_u, now)
+        except HardwareRejected as err:
+            self.hardware_rejected += 1
+            self._log('error', f'the hardware refused command {m[MEASUREMENT.i_n]:.0f}: {err}')
+
+    def _publish(self, m, out):
+        (u_l, u_u), record = out
+        if record is not None:    # counted here: the loop thread owns the inner loop
+            self._records.append((record, self.loop.finished(record)))
+        if not self.params['publish_samples']:
+            return
+        if len(self._samples) == self._samples.maxlen:
+            self.dropped += 1
+        hw = self.hardware
+        self._samples.append((m, (m[MEASUREMENT.i_n], u_l, u_u),
+                              hw.truth() if self.simulated else None,
+                              hw.contacts if self.simulated else ()))
+
+    def _run(self):
+        sys.setswitchinterval(_SWITCH_INTERVAL)
+        try:
+            run_loop(self._read, self._update, self._write, self._publish, self.deadlines,
+                     self._stop.is_set, stats=self.stats)
+        except Exception as err:
+            if self._stop.is_set() or not self.context.ok():
+                return
+            self.failure = err
+            self.hardware.close()
+            trace = '' if isinstance(err, GuardLost) else f'\n{traceback.format_exc()}'
+            self.get_logger().error(f'realtime_loop stops: {type(err).__name__}: {err}{trace}')
+
+    # -- the publisher thread ---------------------------------------------------
+
+    def _publish_loop(self):
+        samples, records = self._samples, self._records
+        while True:
+            while records:
+                rec, line = records.popleft()
+                self._rec_pub.publish(EVENT_RECORD.pack(rec.header(), rec.rows))
+                self.get_logger().info(line)
+            while samples:
+                m, cmd, truth, contacts = samples.popleft()
+                if truth is not None:
+                    self._clock_pub.publish(truth[1])
+                    self._truth_pub.publish(truth)
+                    for c in contacts:
+                        self._contact_pub.publish((c.t, c.v, float(c.seat)))
+                self._m_pub.publish(m)
+                self._c_pub.publish(cmd)
+                if records:
+                    break
+            if self._stop.is_set() and not samples and not records and \
+                    not self._thread.is_alive():
+                self._stopped_publishing.set()
+                return
+            if not samples and not records:
+                time.sleep(_PUBLISH_PERIOD)
+
+    # -- executor callbacks: queued for the loop ----------------------------------
+
+    def _queue(self, action):
+        def run():
+            try:
+                action()
+            except Rejected as err:
+                self._rejected(err)
+        self._inbox.append(run)
+
+    def _on_valve_command(self, msg):
+        try:
+            args = self.loop.unpack(VALVE_COMMAND, msg)
+        except Rejected as err:
+            return self._rejected(err)
+        self._queue(lambda: self.loop.valve_command(*args))
+
+    def _on_feedforward(self, msg):
+        try:
+            (_, event), u_pre, y_r = self.loop.unpack(FEEDFORWARD, msg)
+        except Rejected as err:
+            return self._rejected(err)
+        self._queue(lambda: self.loop.feedforward(event, u_pre, y_r))
+
+    def _on_emergency_stop(self, msg):
+        if msg.data and hasattr(self.hardware, 'emergency_stop'):
+            self._inbox.append(lambda: self.hardware.emergency_stop(True))
+
+    # -- status -------------------------------------------------------------------
+
+    def status(self):
+        """Hardware counters, the inner loop's and the loop's statistics (``loop_*``)."""
+        loop = self.loop
+        out = dict(self.hardware.status())
+        out.update({'events': loop.events, 'seat': loop.runner.seat,
+                    'in_event': loop.runner.busy, 'controller_rejected': dict(loop.rejected),
+                    'hardware_refused': self.hardware_rejected,
+                    'dropped_samples': self.dropped})
+        out.update({f'loop_{k}': v for k, v in self.stats.figures().items()})
+        return out
+
+    def shutdown(self):
+        """Stop the loop, hardware safe, drain the publisher; the statistics once."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        errors = self.hardware.close()
+        self._stopped_publishing.wait(timeout=5.0)
+        line = f'realtime_loop: {self.stats.line()}; status: {self.status()}'
+        if errors:
+            line += f'; errors while switching off: {errors}'
+        if self.context.ok():
+            self.get_logger().info(line)
+        else:
+            print(line, file=sys.stderr)
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt   # unwinds the spin loop: hardware safe in shutdown()
+
+
+def _make_node():
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _terminate)
+    return RealtimeLoopNode()
+
+
+def main(args=None):
+    """Entry point of the ``realtime_loop`` executable (exit 1 after a loop error)."""
+    failed = []
+
+    def on_exit(node):
+        node.shutdown()
+        failed.append(node.failure is not None)
+    status = run_node(_make_node, args, until=lambda node: node.failure is not None,
+                      on_exit=on_exit)
+    return 1 if any(failed) else status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
