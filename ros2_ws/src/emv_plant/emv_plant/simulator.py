@@ -63,6 +63,15 @@ def rk4_step(f, s, h):
             for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
 
 
+def _sample_kernel(model):
+    """The compiled sample of ``model`` (numba is imported only when asked for)."""
+    try:
+        from emv_plant.kernels import SampleKernel
+    except ImportError as e:
+        raise ImportError(f'Simulator(compiled=True) needs numba (requirements.txt): {e}') from e
+    return SampleKernel(model)
+
+
 class Simulator:
     """One actuator, stepped sample by sample.
 
@@ -83,11 +92,15 @@ class Simulator:
     rate_step : float
         Substep h is chosen so that h times the model's fastest local rate is
         at most this (RK4 is stable below 2.78).
+    compiled : bool
+        Step samples without seat events by the numba kernel of
+        :mod:`emv_plant.kernels` (equal results, several times faster; needs
+        numba, compiled or loaded from its cache here).  Off by default.
     """
 
     def __init__(self, model, sample_time=1.0e-4, initial_state='closed',
                  initial_hold_voltage=0.0, gas_force_peak=0.0, restitution=0.0,
-                 min_bounce_velocity=1.0e-3, rate_step=_DEFAULT_RATE_STEP):
+                 min_bounce_velocity=1.0e-3, rate_step=_DEFAULT_RATE_STEP, compiled=False):
         if not sample_time > 0.0:
             raise ValueError(f'sample_time must be > 0 s, got {sample_time}')
         if initial_state not in ('closed', 'open'):
@@ -109,6 +122,7 @@ class Simulator:
         #: samples that needed the stiff (Radau) integrator
         self.stiff_samples = 0
         self._u = (0.0, 0.0)
+        self._kernel = _sample_kernel(model) if compiled else None
 
     # -- forces ---------------------------------------------------------------
 
@@ -144,6 +158,12 @@ class Simulator:
         Returns the list of :class:`Contact` impacts inside the sample.
         """
         self._u = (float(u_l), float(u_u))
+        if self._kernel is not None:
+            n_sub = self._kernel.step(self, *self._u)
+            if n_sub:
+                self.substeps_taken += n_sub
+                self._finish_sample()
+                return []
         t0 = self.n * self.sample_time
         n_sub = self.substeps()
         contacts = []
