@@ -1,9 +1,9 @@
 """Numba-compiled sample of the plant: ``Simulator(..., compiled=True)``.
 
-Hand-written because no ODE library reproduces :mod:`emv_plant.simulator`'s
-fixed RK4 substeps and seat logic bit for bit, and a compiled library call
-(``scipy``'s ``solve_ivp``, ``numbalsoda``) costs more per 0.1 ms sample
-than the whole sample does here.
+Hand-written because no library does compiled fixed-step RK4 for these
+models: the kernel must reproduce :mod:`emv_plant.simulator`'s substeps and
+seat checks bit for bit, which no ODE library's solver does (and
+``solve_ivp`` costs about a millisecond per call).
 
 What is compiled: one whole sample in the common case, i.e. the substep
 count from the model's stiffness rate, the RK4 substeps of the free-flight or
