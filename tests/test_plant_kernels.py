@@ -133,6 +133,20 @@ def test_run_time_changes_and_set_state_are_followed():
         assert _same_state(*sims) and sims[0].seat == sims[1].seat
 
 
+@pytest.mark.parametrize('name, attr', [('hoffmann2003', 'resistance'), ('chung2007', 'r_c')])
+def test_parameters_changed_between_samples_are_followed(name, attr):
+    """Plant's resistance drift sets the model's resistance before every sample
+    (for chung2007 it also moves the base stiffness rate)."""
+    model = make_model(name)
+    r0 = getattr(model, attr)
+    sims = [Simulator(model, 1e-4, compiled=c) for c in (True, False)]
+    for k in range(150):
+        setattr(model, attr, r0 * (1.0 + 0.02 * k))
+        for sim in sims:
+            sim.step(VOLTAGES[name][1], 0.0)
+        assert _same_state(*sims) and sims[0].seat == sims[1].seat
+
+
 def test_unknown_model_class_is_refused():
     class Other(type(make_model('peterson2006'))):
         def derivatives(self, s, u_l, u_u, f_ext):
@@ -145,6 +159,6 @@ def test_missing_numba_fails_only_when_compiled_is_asked_for(monkeypatch):
     monkeypatch.setitem(sys.modules, 'numba', None)
     monkeypatch.delitem(sys.modules, 'emv_plant.kernels', raising=False)
     model = make_model('hoffmann2003')
-    Simulator(model, 1e-4).step(110.0, 0.0)
+    Simulator(model, 1e-4, compiled=False).step(110.0, 0.0)
     with pytest.raises(ImportError, match='needs numba'):
         Simulator(model, 1e-4, compiled=True)

@@ -24,8 +24,8 @@ order (``min`` / ``max`` spelled out with Python's NaN semantics).  numba
 compiles without fast-math (IEEE rounding, no fused multiply-add) and calls
 the same libm ``exp``, so a compiled sample equals the Python one to the bit;
 tests/test_plant_kernels.py holds whole valve events equal.  The model's
-parameters are read when the kernel is built (a ``Simulator`` keeps its
-model).
+parameters are read every sample, as the Python path does
+(:class:`emv_plant.plant.Plant` warms the coil by setting its resistance).
 """
 
 import math
@@ -59,7 +59,8 @@ def _chung_parameters(m):
         m.l_e
 
 
-#: model class -> (kernel model id, its parameter vector; y_seat first)
+#: model class -> (kernel model id, its parameters; y_seat first; the kernel's
+#: vector appends 1 / fastest_time_constant)
 _MODELS = {Hoffmann2003: (_HOFFMANN, _hoffmann_parameters),
            Hoffmann2003Printed: (_HOFFMANN, _hoffmann_parameters),
            Peterson2006: (_PETERSON, _peterson_parameters),
@@ -140,10 +141,10 @@ def _chung_rhs(p, s, u_l, u_u, f_ext, out):
 
 
 @njit(cache=True)
-def _chung_rate(p, rate0, s):
-    """Chung2007.stiffness_rate (``rate0`` = 1 / fastest_time_constant)."""
+def _chung_rate(p, s):
+    """Chung2007.stiffness_rate."""
     y_seat, lambda_s, c1, c2, c3, r_c, l_0 = p[0], p[1], p[2], p[3], p[4], p[7], p[9]
-    rate = rate0
+    rate = p[-1]
     v = abs(s[1])
     for k in range(2):
         i = s[2 + k]
@@ -168,11 +169,12 @@ def _rhs(model, p, s, u_l, u_u, f_ext, out):
 
 
 @njit(cache=True)
-def _rate(model, p, rate0, s):
-    """ActuatorModel.stiffness_rate: ``rate0`` unless the model overrides it."""
+def _rate(model, p, s):
+    """ActuatorModel.stiffness_rate: 1 / fastest_time_constant unless the model
+    overrides it."""
     if model == _CHUNG:
-        return _chung_rate(p, rate0, s)
-    return rate0
+        return _chung_rate(p, s)
+    return p[-1]
 
 
 @njit(cache=True)
@@ -208,15 +210,14 @@ def _rk4_substep(model, p, s, u_l, u_u, opening, gas_peak, seated, h, w):
         s[j] = s[j] + h6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
 
-_SIGNATURES = [types.int64(types.int64, types.float64[::1], types.float64,
-                           types.UniTuple(types.float64, n), types.float64[::1],
+_SIGNATURES = [types.int64(types.int64, types.float64[::1], types.UniTuple(types.float64, n), types.float64[::1],
                            types.float64, types.float64, types.boolean, types.float64,
                            types.int64, types.float64, types.float64)
                for n in (4, 6)]
 
 
 @njit(_SIGNATURES, cache=True)
-def _sample(model, p, rate0, state, out, u_l, u_u, opening, gas_peak, seat, sample_time,
+def _sample(model, p, state, out, u_l, u_u, opening, gas_peak, seat, sample_time,
             rate_step):
     """Simulator.step's explicit path for a sample without seat events.
 
@@ -227,7 +228,7 @@ def _sample(model, p, rate0, state, out, u_l, u_u, opening, gas_peak, seat, samp
     s = out
     for j in range(n):
         s[j] = state[j]
-    x = sample_time * _rate(model, p, rate0, s) / rate_step
+    x = sample_time * _rate(model, p, s) / rate_step
     if not x <= _MAX_SUBSTEPS:       # also NaN / inf: Python handles (or raises)
         return 0
     n_sub = max(math.ceil(x), 1)
@@ -245,7 +246,7 @@ def _sample(model, p, rate0, state, out, u_l, u_u, opening, gas_peak, seat, samp
                 return 0
         elif s[0] >= y_seat or s[0] <= -y_seat:
             return 0
-    if not _rate(model, p, rate0, s) * h < _RK4_STABLE:
+    if not _rate(model, p, s) * h < _RK4_STABLE:
         return 0
     return n_sub
 
@@ -256,19 +257,19 @@ class SampleKernel:
 
     def __init__(self, model):
         try:
-            self._model, parameters = _MODELS[type(model)]
+            self._id, self._spec = _MODELS[type(model)]
         except KeyError:
             raise ValueError(f'no compiled kernel for {type(model).__name__}; '
                              f"allowed: {', '.join(c.__name__ for c in _MODELS)}") from None
-        self._p = np.array(parameters(model), dtype=np.float64)
-        self._rate0 = 1.0 / model.fastest_time_constant
+        self._params = self._parameters(model)
+        self._p = np.array(self._params, dtype=np.float64)
         self._out = np.empty(len(model.state_names))
         # warm-up (loads the signatures' machine code, any later call is a sample's)
-        self._run(tuple(model.seated_state(1, 0.0)), 0.0, 0.0, False, 0.0, 1, 1.0e-4, 0.1)
+        _sample(self._id, self._p, tuple(model.seated_state(1, 0.0)), self._out, 0.0, 0.0,
+                False, 0.0, 1, 1.0e-4, 0.1)
 
-    def _run(self, state, u_l, u_u, opening, gas_peak, seat, sample_time, rate_step):
-        return _sample(self._model, self._p, self._rate0, state, self._out, u_l, u_u,
-                       opening, gas_peak, seat, sample_time, rate_step)
+    def _parameters(self, model):
+        return self._spec(model) + (1.0 / model.fastest_time_constant,)
 
     def step(self, sim, u_l, u_u):
         """Advance ``sim`` one sample if the sample holds no seat event.
@@ -276,8 +277,12 @@ class SampleKernel:
         Returns the substeps taken, with ``sim.state`` updated; 0 leaves
         ``sim`` untouched for the Python path.
         """
-        n_sub = self._run(tuple(sim.state), u_l, u_u, sim.opening, sim.gas_force_peak,
-                          sim.seat, sim.sample_time, sim.rate_step)
+        params = self._parameters(sim.model)
+        if params != self._params:
+            self._params = params
+            self._p[:] = params
+        n_sub = _sample(self._id, self._p, tuple(sim.state), self._out, u_l, u_u, sim.opening,
+                        sim.gas_force_peak, sim.seat, sim.sample_time, sim.rate_step)
         if n_sub:
             sim.state = self._out.tolist()
         return n_sub
