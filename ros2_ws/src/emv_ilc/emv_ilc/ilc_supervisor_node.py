@@ -414,7 +414,9 @@ class SupervisorNode(Node):
     def _publish_metrics(self, m):
         self._metrics.publish(CYCLE_METRICS.pack([_wire(m[f]) for f in METRIC_FIELDS]))
         v, tt = m['contact_velocity'], m['travel_time']
-        impact = 'no impact' if v is None else f'v_c = {v:+.4f} m/s'
+        bound = m.get('contact_velocity_bound')
+        impact = f'v_c = {v:+.4f} m/s' if v is not None else 'no impact' if bound is None else \
+            f'v_c unknown (it changes by {bound:.3f} m/s within the last sample)'
         travel = 'travel -' if tt is None else f'travel {tt * 1e3:.3f} ms'
         self.get_logger().info(f"cycle {m['cycle']} {m['event']} ({len(self.sup.results)} of "
                                f"{self.sup.cycles}): {'landed' if m['landed'] else 'MISS'}, "

@@ -35,7 +35,7 @@ from emv_plant.calibration import load_calibration
 from emv_plant.driver import PARAMETERS
 from emv_plant.iio import device_path
 from emv_plant.models import MODELS, make_model
-from emv_plant.realtime import Timing
+from emv_plant.realtime import Timing, precise_sleep
 from emv_plant.simulator import Simulator
 from emv_plant.sysfs import Attribute, under
 
@@ -124,6 +124,8 @@ class FakeDevice:
         self._now = None
         self._raw = {}
         self._open = {}         # path -> Attribute
+        # the compiled kernel loads (or compiles) now, not in the first sample
+        Simulator(self.model, step, initial_state, compiled=True)
         seat = 1 if initial_state == 'closed' else -1
         self.write_adc(self.model.seated_state(seat, 0.0))
         _put(f'{root}/{READY}', str(os.getpid()))
@@ -207,7 +209,7 @@ class FakeDevice:
             seat = 1 if self.initial_state == 'closed' else -1
             if not (on_u if seat > 0 else on_l):
                 return
-            self.sim = Simulator(self.model, self.step, self.initial_state)
+            self.sim = Simulator(self.model, self.step, self.initial_state, compiled=True)
             self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
             self.t0 = self._started_at = now
         due = int((now - self.t0) / self.step)
@@ -254,8 +256,8 @@ def main(argv=None):
                     default=(_DEFAULTS['pwm_channel_l'], _DEFAULTS['pwm_channel_u']))
     ap.add_argument('--direction-lines', type=int, nargs=2, default=None,
                     help='sysfs GPIO lines of the lower / upper coil (H-bridge)')
-    ap.add_argument('--poll', type=float, default=0.0,
-                    help='s slept between iterations (0: none, as fast as it can)')
+    ap.add_argument('--poll', type=float, default=None,
+                    help='s slept between iterations (default: half the step)')
     ap.add_argument('--summary', help='also write the JSON summary to this file')
     a = ap.parse_args(argv)
     try:
@@ -270,9 +272,11 @@ def main(argv=None):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     print(f'fake_device: {dev.model.name}, supply {dev.supply} V, tree {a.root}', flush=True)
+    pause = 0.5 * a.step if a.poll is None else a.poll
+    precise_sleep()    # a pause of half a step, not 50 us more
     while not stop:
         dev.poll(time.monotonic())
-        time.sleep(a.poll)
+        time.sleep(pause)
     summary = json.dumps(dev.summary())
     print('fake_device summary: ' + summary, flush=True)
     if a.summary:

@@ -44,8 +44,10 @@ class Plant:
         # coil heating: the resistance attributes at t = 0 and their growth (1/s)
         self._resistance = {a: getattr(self.model, a) for a in self.model.scales['resistance']}
         self._drift = p['resistance_drift'] / 100.0
+        # compiled samples (emv_plant.kernels): equal to the Python ones to the bit
         self.sim = Simulator(self.model, p['sample_time'], p['initial_state'],
-                             p['initial_hold_voltage'], p['gas_force_peak'], p['restitution'])
+                             p['initial_hold_voltage'], p['gas_force_peak'], p['restitution'],
+                             compiled=True)
         self.actuator = Actuator(p['supply_voltage'], p['pwm_bits'])
         self.sensors = Sensors(self.model, p['sensor_noise'], p['seed'],
                                p['position_noise_open'], p['position_noise_closed'],

@@ -15,16 +15,30 @@ achieved period p50 / p99 / max, missed deadlines (count and share), and the
 time of each part of a sample (read, update, write, publish).
 """
 
+import ctypes
 import math
 import time
 from collections import deque
 
-__all__ = ['Deadlines', 'LoopStats', 'PARTS', 'Timing', 'run_loop']
+__all__ = ['Deadlines', 'LoopStats', 'PARTS', 'Timing', 'precise_sleep', 'run_loop']
 
 #: the parts of one sample, in order
 PARTS = ('read', 'update', 'write', 'publish')
-# the last stretch (s) before a deadline that is busy-waited, not slept
-SPIN = 2.5e-4
+# the last stretch (s) before a deadline that is busy-waited, not slept: a sleep
+# overshoots by about 6 us (p99 13 us) here once the timer slack is 1 ns
+SPIN = 3.0e-5
+_PR_SET_TIMERSLACK = 29
+
+
+def precise_sleep():
+    """Set the calling thread's timer slack to 1 ns (Linux ``prctl``): a short
+    ``time.sleep`` then overshoots by about 6 us instead of the default 50 us
+    slack plus wake-up (76 us for a 20 us sleep measured here).  Returns
+    whether it was set (False off Linux)."""
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 class Timing:
@@ -148,6 +162,7 @@ def run_loop(read, update, write, publish, deadlines, stop, stats=None, clock=ti
     hardware safe).
     """
     stats = stats or LoopStats(deadlines)
+    precise_sleep()
     while True:
         start = deadlines.wait(stop)
         if start is None:
