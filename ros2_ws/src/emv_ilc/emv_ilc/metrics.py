@@ -52,12 +52,12 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
     sample is the first within ``gap`` of the target seat.  The velocity is
     the inner loop's estimate (``v_hat``; the position's difference quotient
     where the core has none) at the last sample in flight, carried to the
-    seat with its change over that sample (constant acceleration over the
-    remaining distance).  ``bound`` is that change: how far the velocity can
-    move between the last sample and the impact.  Where it exceeds
-    :data:`IMPACT_TOLERANCE` and :data:`IMPACT_SHARE` of the velocity, the
-    sample period is too coarse for an honest figure: ``v`` is None
-    (unknown), never a guess.
+    seat at the acceleration of its last step (constant acceleration over
+    the remaining distance).  ``bound`` is how far that can be off: the
+    change of the velocity step over the last samples (what a constant
+    acceleration does not follow).  Where it exceeds :data:`IMPACT_TOLERANCE`
+    and :data:`IMPACT_SHARE` of the velocity, the sample period is too coarse
+    for an honest figure: ``v`` is None (unknown), never a guess.
     """
     event = int(header[H.i_event])
     dt = rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0
@@ -68,23 +68,25 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
             return v
         return (rows[j][S.i_y] - rows[j - 1][S.i_y]) / dt
 
-    for k in range(2, len(rows)):
+    for k in range(1, len(rows)):
         if event * rows[k][S.i_y] < y_seat - gap:
             continue
         if not dt > 0.0:
             return []
-        v1, v0 = velocity(k - 1), velocity(k - 2)
-        bound = abs(v1 - v0)
-        if not (math.isfinite(v1) and math.isfinite(bound)):
-            return [(rows[k][S.i_t], None, event, None)]
+        if k < 4:         # fewer than three velocity samples in flight
+            return [(rows[k][S.i_t], None, event, math.inf)]
+        v2, v1, v0 = velocity(k - 3), velocity(k - 2), velocity(k - 1)
+        bound = abs(v0 - 2.0 * v1 + v2)
+        if not math.isfinite(bound):
+            return [(rows[k][S.i_t], None, event, math.inf)]
         y = rows[k - 1][S.i_y_hat]
         if not math.isfinite(y):
             y = rows[k - 1][S.i_y]
         left = max(y_seat - event * y, 0.0)          # distance to the seat (m)
-        a = event * (v1 - v0) / dt                   # towards the seat (m/s^2)
-        speed = event * v1
+        a = event * (v0 - v1) / dt                   # towards the seat (m/s^2)
+        speed = event * v0
         reach = speed * speed + 2.0 * a * left       # (speed at the seat)^2
-        v = event * math.sqrt(reach) if speed > 0.0 and reach > 0.0 else v1
+        v = event * math.sqrt(reach) if speed > 0.0 and reach > 0.0 else v0
         honest = bound <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(v))
         return [(rows[k][S.i_t], v if honest else None, event, bound)]
     return []
