@@ -32,17 +32,28 @@ work is not slower, though: measured on this 2-core machine under load, 5
 states and 5 readings, filterpy 1.4.5 ``predict`` + ``update`` p50 55 us
 against 85 us for the plain-float kernels here (second-order F, F P F' + Q,
 five scalar updates).  The kernels stay plain functions so that they can be
-compiled (numba, a later issue); numpy for the covariance alone would save
+compiled (numba, ``compiled`` below); numpy for the covariance alone would save
 about a third of today's update.  UKF was not chosen: its 2n + 1 sigma points
 would each need an RK4 step of the model, about ten times the cost of one
 Jacobian.
+
+``compiled=True`` runs :meth:`~ExtendedKalman.correct` and
+:meth:`~ExtendedKalman.predict` as the numba kernels of
+:mod:`emv_controller.kernels` (the same steps in the same order, equal to
+these to rounding), for the models that have kernels; state and covariance
+are then numpy arrays, the :class:`Estimate` plain floats as before, built
+when :attr:`~ExtendedKalman.estimate` is read (building it every sample would
+cost as much as the kernels).  :meth:`~ExtendedKalman.correct_state` is the
+per-sample call that builds none.
 """
 
 import math
 from operator import mul
 
+import numpy as np
 from emv_plant.simulator import rk4_step
 
+from emv_controller.base import Sample
 from emv_controller.estimation import (DEFAULT_PROCESS, FLUX_FLOOR, Estimate, check_augment,
                                        position_sigma, predict_covariance, scalar_update,
                                        sensor_noise)
@@ -78,12 +89,16 @@ class ExtendedKalman:
     rate_step : float
         RK4 substeps are chosen so that h times ``model.stiffness_rate`` is at
         most this (at most ``max_substeps`` per sample).
+    compiled : bool
+        Run correct / predict as numba kernels (:mod:`emv_controller.kernels`,
+        compiled or loaded from numba's cache here, at construction).
     """
 
     name = 'ekf'
 
     def __init__(self, model, sample_time, sensors=None, augment=('force',),
-                 process=DEFAULT_PROCESS, flux_floor=FLUX_FLOOR, rate_step=1.0, max_substeps=16):
+                 process=DEFAULT_PROCESS, flux_floor=FLUX_FLOOR, rate_step=1.0, max_substeps=16,
+                 compiled=False):
         if not sample_time > 0.0:
             raise ValueError(f'sample_time must be > 0 s, got {sample_time}')
         self.model = model
@@ -104,7 +119,15 @@ class ExtendedKalman:
         self._coil_scale = abs(model.coil_state(1.0, 0.0))
         # measurement Jacobian columns: every model state but the velocity
         self._h_columns = (0,) + tuple(range(2, nm))
+        self._kernels = self._ep = None
+        if compiled:
+            from emv_controller import kernels
+            self._kernels, self._ep = kernels, kernels.ekf_params(self)
         self.reset(model.seated_state(1, 0.0))
+        if compiled:   # the first calls outside any sample
+            self.predict(0.0, 0.0)
+            self.correct(Sample(0, 0.0, *((model.y_seat,) + (math.nan,) * 4)))
+            self.reset(model.seated_state(1, 0.0))
 
     # -- interface -------------------------------------------------------------
 
@@ -135,8 +158,18 @@ class ExtendedKalman:
             var[self._i_rho] = pn.resistance0 ** 2
         p = [[v if i == j else 0.0 for j in range(n)] for i, v in enumerate(var)]
         self._x, self._p = x, p
-        self.estimate = self._estimate()
-        return self.estimate
+        if self._kernels is not None:
+            self._x, self._p = np.array(x), np.array(p)
+            self._xe, self._pe, self._seat_e = self._x.copy(), self._p.copy(), self.seat
+        self._est = self._estimate()
+        return self._est
+
+    @property
+    def estimate(self):
+        """The :class:`Estimate` of the last reset or correction."""
+        if self._est is None:
+            self._est = self._estimate()
+        return self._est
 
     def correct(self, sample):
         """Fold in one :class:`~emv_controller.base.Sample`; returns the :class:`Estimate`.
@@ -145,6 +178,9 @@ class ExtendedKalman:
         'measured' (reconstructed from current and position) carries no
         information of its own and is ignored.
         """
+        if self._kernels is not None:
+            self.correct_state(sample)
+            return self.estimate
         x, p, nm = self._x, self._p, self.n_model
         s = x[:nm]
         out0 = self._outputs(s)
@@ -174,11 +210,25 @@ class ExtendedKalman:
             x, p = scalar_update(x, p, h, innovation, r)
         self._x, self._p = x, p
         self._clip_to_stroke()
-        self.estimate = self._estimate()
-        return self.estimate
+        self._est = self._estimate()
+        return self._est
+
+    def correct_state(self, sample):
+        """:meth:`correct`, returning only the state (``state_names`` order, a
+        list); with ``compiled`` the :attr:`estimate` is built when first read."""
+        if self._kernels is None:
+            return list(self.correct(sample).state)
+        self.seat = self._seat_e = self._kernels.ekf_correct(
+            self._x, self._p, self._xe, self._pe, self.seat, sample.y, sample.i_l, sample.i_u,
+            sample.phi_l, sample.phi_u, self._ep)
+        self._est = None
+        return self._xe.tolist()
 
     def predict(self, u_l, u_u):
         """Propagate over one sample with ``u_l``, ``u_u`` (V) held."""
+        if self._kernels is not None:
+            self.seat = self._kernels.ekf_predict(self._x, self._p, self.seat, u_l, u_u, self._ep)
+            return
         x, nm = self._x, self.n_model
         d = x[self._i_force] if self._i_force is not None else 0.0
         rho = x[self._i_rho] if self._i_rho is not None else 0.0
@@ -359,11 +409,13 @@ class ExtendedKalman:
             self._pin()
 
     def _estimate(self):
-        x = self._x
+        x, p, seat = self._x, self._p, self.seat
+        if self._kernels is not None:   # the snapshot of the last correction
+            x, p, seat = self._xe.tolist(), self._pe.tolist(), self._seat_e
         phi_l, phi_u = self.model.fluxes(x)
         force = x[self._i_force] if self._i_force is not None else 0.0
-        return Estimate(x[0], x[1], x[2], x[3], phi_l, phi_u, force, self.seat, tuple(x),
-                        tuple(map(tuple, self._p)))
+        return Estimate(x[0], x[1], x[2], x[3], phi_l, phi_u, force, seat, tuple(x),
+                        tuple(map(tuple, p)))
 
 
 def _integrate(rhs, s, h, n_sub):

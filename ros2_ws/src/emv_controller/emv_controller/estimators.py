@@ -12,8 +12,10 @@ conventions of :mod:`emv_controller.estimation`.  The paper's position-only
 Luenberger observer stays inside ``lqr_observer`` (seed 000 Sec. V).
 
 Per event: ``reset(state)`` at the release with the known seated state, then
-per sample ``estimate = correct(sample)`` and, once the voltages are applied,
-``predict(u_l, u_u)``.
+per sample ``estimate = correct(sample)`` (or ``correct_state(sample)``, the
+state alone as a list, which spares the compiled ``ekf`` building the
+estimate) and, once the voltages are applied, ``predict(u_l, u_u)``.
+``ekf`` takes ``compiled=True`` (numba kernels, :mod:`emv_controller.kernels`).
 """
 
 from emv_controller.ekf import ExtendedKalman

@@ -178,6 +178,10 @@ class LinearKalman:
         self.estimate = self._estimate(cov)
         return self.estimate
 
+    def correct_state(self, sample):
+        """:meth:`correct`, returning the state (``state_names`` order, a list)."""
+        return list(self.correct(sample).state)
+
     def predict(self, u_l, u_u):
         """x = A x + B (u_l - u0, u_u)."""
         a, b, x = self._ad, self._bd, self._x
