@@ -22,6 +22,7 @@ state feedback.
 """
 
 import math
+from operator import mul
 
 import control
 import numpy as np
@@ -106,6 +107,9 @@ class LQRObserverController(EventController):
     estimator : str
         ``'luenberger'`` (seed 000's position-only observer) or a name of
         :data:`emv_controller.estimators.ESTIMATORS`.
+    compiled : bool
+        Run the ``ekf`` estimator as numba kernels (ExtendedKalman's
+        ``compiled``); the control logic stays Python.  Only with ``ekf``.
     """
 
     name = 'lqr'
@@ -113,13 +117,19 @@ class LQRObserverController(EventController):
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
                  observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5,
-                 turn_switch=True, estimator='luenberger', estimator_options=None):
+                 turn_switch=True, estimator='luenberger', estimator_options=None,
+                 compiled=False):
         super().__init__(model, sample_time, supply_voltage)
         estimator_options = dict(LANDING_ESTIMATOR if estimator_options is None
                                  else estimator_options)
         if estimator != 'luenberger' and estimator not in ESTIMATORS:
             raise ValueError(f"unknown estimator '{estimator}'; allowed: luenberger, "
                              f"{', '.join(sorted(ESTIMATORS))}")
+        if compiled:
+            if estimator != 'ekf':
+                raise ValueError(f"compiled=True: lqr has compiled kernels with the ekf "
+                                 f"estimator only, not '{estimator}'")
+            estimator_options['compiled'] = True
         self.estimator = None if estimator == 'luenberger' else make_estimator(
             estimator, model, sample_time, **estimator_options)
         lin = linearise_at_contact(model)
@@ -183,11 +193,12 @@ class LQRObserverController(EventController):
             return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
         return self.preset_voltage
 
-    def _reference(self, j):
+    def _reference(self, j, y_d):
+        """The feedforward's reference ``j`` samples after the switch, else ``y_d``."""
         ff = self.feedforward
         if ff is not None and len(ff.y_r):
             return float(ff.y_r[min(j, len(ff.y_r) - 1)])
-        return self.y_desired(j)
+        return y_d
 
     def y_desired(self, j):
         """Eq. (9) ``j`` samples after the switch (the lower seat before it)."""
@@ -209,8 +220,8 @@ class LQRObserverController(EventController):
         """State estimate (deviations from the contact point) before this
         sample's voltage is chosen."""
         if self.estimator is not None:
-            e = self.estimator.correct(s)
-            return [e.y - self.lin.y0, e.v, e.c_l - self.lin.c0]
+            e = self.estimator.correct_state(s)
+            return [e[0] - self.lin.y0, e[1], e[2] - self.lin.c0]
         z, dd, y_dev = self._z, self._dd, s.y - self.lin.y0
         self._cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
         return [self._cz[i] + dd[i][1] * y_dev for i in range(3)]
@@ -219,7 +230,7 @@ class LQRObserverController(EventController):
         """LQR voltage deviation for the reference ``y_r`` (m)."""
         r = self.N * (y_r - self.lin.y0)
         if self.estimator is not None:
-            return r - sum(k * x for k, x in zip(self._k, x_hat))
+            return r - sum(map(mul, self._k, x_hat))
         # Tustin feedthrough: u = c - K (Cd z + Dd_u u + Dd_y y), solved for u
         c = r - sum(self._kc[j] * self._z[j] for j in range(3)) \
             - self._kdy * (s.y - self.lin.y0)
@@ -260,7 +271,7 @@ class LQRObserverController(EventController):
         elif self.phase == 'feedback':
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            y_r = self._reference(j)
+            y_r = self._reference(j, y_d)
             u_l = self.clip(self.u_eq + self._feedback(y_r, x_hat, s))
         elif self.phase == 'landed' and not self._holding and self.estimator is not None:
             # on the seat by the estimator (or microns short of it), the flux still
