@@ -44,6 +44,7 @@ supply (the controller refuses it).
 
 import math
 from collections import namedtuple
+from functools import partial
 
 import control
 import numpy as np
@@ -132,6 +133,10 @@ class PositionFluxController(EventController):
         the switch and the landing (seed 000 Sec. V switches on the filtered
         position): the model-based prediction from (y_hat, v_hat) corrected
         by this fraction of the measurement residual; 1: no filtering.
+    compiled : bool
+        Evaluate the model in :meth:`update` (acceleration, Eq. (19) flux) with
+        the numba kernels of :mod:`emv_controller.kernels` (loaded here); the
+        design and the preset calibration always run the model's own Python.
 
     Attributes
     ----------
@@ -152,8 +157,11 @@ class PositionFluxController(EventController):
     def __init__(self, model, sample_time, supply_voltage, poles=PAPER_POLES,
                  switch_gap=0.3e-3, preset_voltage=None, travel_time=None,
                  release_voltage=None, approach_velocity=(0.02, 0.1),
-                 observer_scale=OBSERVER_SCALE, position_filter=0.1):
+                 observer_scale=OBSERVER_SCALE, position_filter=0.1, compiled=False):
         super().__init__(model, sample_time, supply_voltage)
+        if compiled:   # a model without kernels fails before the design
+            from emv_controller import kernels
+            kernel_model = kernels.model_params(model)
         if len(poles) != 3 or not all(p < 0.0 for p in poles):
             raise ValueError(f'poles must be three negative reals (rad/s), got {poles}')
         if not 0.0 < switch_gap < 2.0 * model.y_seat:
@@ -208,6 +216,9 @@ class PositionFluxController(EventController):
         self.preset_voltage = 0.0 if preset_voltage is None else float(preset_voltage)
         if preset_voltage is None:
             self.preset_voltage = self.calibrate_preset()
+        if compiled:
+            self._acceleration = partial(kernels.acceleration, *kernel_model)
+            self._flux_from_current = partial(kernels.flux_from_current, *kernel_model)
         self.start()
 
     # -- design --------------------------------------------------------------
@@ -364,9 +375,9 @@ class PositionFluxController(EventController):
         # seed 002 Eq. (19): flux from current and position without a flux sensor
         lam, lam_u = sample.phi_l, sample.phi_u
         if not math.isfinite(lam):
-            lam = m.flux_from_current(sample.i_l, g_l)
+            lam = self._flux_from_current(sample.i_l, g_l)
         if not math.isfinite(lam_u):
-            lam_u = m.flux_from_current(sample.i_u, g_u)
+            lam_u = self._flux_from_current(sample.i_u, g_u)
         if self._flux_state:
             cl, cu = lam, lam_u
         else:
@@ -376,7 +387,7 @@ class PositionFluxController(EventController):
             v_hat, y_hat = 0.0, y
         else:
             y0, v0, a0, dz0, dl0, du0, yh0 = self._prev
-            a1 = m.acceleration(self._full(y, v0 + T * a0, cl, cu), 0.0, 0.0, 0.0)
+            a1 = self._acceleration(y, v0 + T * a0, cl, cu)
             v_pred = v0 + 0.5 * T * (a0 + a1)
             y_pred = y0 + T * v0 + T * T * (2.0 * a0 + a1) / 6.0
             ad = self._ad_lam
@@ -399,7 +410,7 @@ class PositionFluxController(EventController):
                 self.phase = 'feedback'
                 self.switch_index = k
                 self.y_fb, self.v_fb = y_hat, v_hat
-                self._plan(m.acceleration(self._full(y, v_hat, cl, cu), 0.0, 0.0, 0.0))
+                self._plan(self._acceleration(y, v_hat, cl, cu))
             if self.phase == 'feedback':
                 j = k - self.switch_index
                 y_d, y_r = self.desired_at(j), self.reference_at(j)
@@ -414,10 +425,17 @@ class PositionFluxController(EventController):
             if lam_u > 0.05 * self.lam_eq:
                 u_u = max(self.release_voltage, -lam_u / T)
         u_l, u_u = self.clip(u_l), self.clip(u_u)
-        a_now = m.acceleration(self._full(y, v_hat, cl, cu), 0.0, 0.0, 0.0)
+        a_now = self._acceleration(y, v_hat, cl, cu)
         self._prev = (y, v_hat, a_now, dz, dl, u_l - self.u_eq, y_hat)
         self.signals = {'y_hat': y_hat, 'v_hat': v_hat, 'lambda_l': lam, 'y_d': y_d, 'y_r': y_r}
         return u_l, u_u
 
     def _full(self, y, v, coil_l, coil_u):
         return [y, v, coil_l, coil_u] + [0.0] * self._n_extra
+
+    def _acceleration(self, y, v, coil_l, coil_u):
+        """The model's acceleration (m/s^2) without voltages or force."""
+        return self.model.acceleration(self._full(y, v, coil_l, coil_u), 0.0, 0.0, 0.0)
+
+    def _flux_from_current(self, i, gap):
+        return self.model.flux_from_current(i, gap)
