@@ -206,12 +206,17 @@ def _lerp(a, b, w):
 
 @njit(cache=True)
 def _rk4(ep, s, h, u, seated):
-    """emv_plant.simulator.rk4_step."""
-    k1 = _rhs(ep, s, u, seated)
+    """emv_plant.simulator.rk4_step; on a seat the position stays (its rate is
+    0), so the gap terms of the first stage serve all four."""
+    geo = _geo(ep, s[0])
+    k1 = _rhs_at(ep, geo, s, u, seated)
     h2 = 0.5 * h
-    k2 = _rhs(ep, _step(s, h2, k1), u, seated)
-    k3 = _rhs(ep, _step(s, h2, k2), u, seated)
-    k4 = _rhs(ep, _step(s, h, k3), u, seated)
+    s2 = _step(s, h2, k1)
+    k2 = _rhs_at(ep, geo if seated else _geo(ep, s2[0]), s2, u, seated)
+    s3 = _step(s, h2, k2)
+    k3 = _rhs_at(ep, geo if seated else _geo(ep, s3[0]), s3, u, seated)
+    s4 = _step(s, h, k3)
+    k4 = _rhs_at(ep, geo if seated else _geo(ep, s4[0]), s4, u, seated)
     h6 = h / 6.0
     return (s[0] + h6 * (k1[0] + 2.0 * (k2[0] + k3[0]) + k4[0]),
             s[1] + h6 * (k1[1] + 2.0 * (k2[1] + k3[1]) + k4[1]),
@@ -372,7 +377,8 @@ def _transition(ep, s, u, h, n_sub, seated):
     for c in range(2):
         col, cur = (lower, i_l) if c == 0 else (upper, i_u)
         sigma = math.hypot(ep[_P_VOLTAGE], rel * cur)
-        g = t * sigma * col
+        for i in range(n):
+            g[i] = t * sigma * col[i]
         acc = 0.0
         for k in range(n):
             acc += jac[1, k] * col[k]
@@ -440,11 +446,10 @@ def _position_sigma(ep, y):
 
 
 @njit(cache=True)
-def _scalar_update(x, p, hj, hv, nnz, innovation, r):
+def _scalar_update(x, p, hj, hv, nnz, innovation, r, ph):
     """estimation.py ``scalar_update`` in place, the row's nonzero entries
-    ``hv[:nnz]`` at columns ``hj[:nnz]``."""
+    ``hv[:nnz]`` at columns ``hj[:nnz]``; ``ph`` scratch of the state's size."""
     n = x.shape[0]
-    ph = np.empty(n)
     for i in range(n):
         ph[i] = p[i, hj[0]] * hv[0]
     for c in range(1, nnz):
@@ -509,11 +514,11 @@ def ekf_correct(x, p, x_out, p_out, seat, y, i_l, i_u, phi_l, phi_u, ep):
     if seat and _left_seat(ep, x, p, seat, y, i_l if seat < 0 else i_u, out0):
         seat = 0
     x0 = x.copy()
-    hj, hv = np.empty(3, np.int64), np.empty(3)
+    hj, hv, ph = np.empty(3, np.int64), np.empty(3), np.empty(x.shape[0])
     if not seat and math.isfinite(y):
         sig = _position_sigma(ep, x[0])
         hj[0], hv[0] = 0, 1.0
-        _scalar_update(x, p, hj, hv, 1, y - x[0], sig * sig)
+        _scalar_update(x, p, hj, hv, 1, y - x[0], sig * sig, ph)
     for k in range(4 if ep[_USE_FLUX] else 2):
         if not math.isfinite(z[k]):
             continue
@@ -524,7 +529,7 @@ def ekf_correct(x, p, x_out, p_out, seat, y, i_l, i_u, phi_l, phi_u, ep):
                 hj[nnz], hv[nnz] = j, jac[k, j]
                 acc += jac[k, j] * (x[j] - x0[j])
                 nnz += 1
-        _scalar_update(x, p, hj, hv, nnz, z[k] - out0[k] - acc, r_i if k < 2 else r_f)
+        _scalar_update(x, p, hj, hv, nnz, z[k] - out0[k] - acc, r_i if k < 2 else r_f, ph)
     seat = _clip_to_stroke(x, p, seat, ep[_MODEL])
     x_out[:] = x
     p_out[:, :] = p
