@@ -134,6 +134,8 @@ class LQRObserverController(EventController):
             estimator, model, sample_time, **estimator_options)
         lin = linearise_at_contact(model)
         self.lin = lin
+        # hot-path floats: each attribute chain costs ~0.1 us of the 10 us budget
+        self._y0, self._c0, self._y_seat = lin.y0, lin.c0, model.y_seat
         self.y_switch = -model.y_seat + 0.3e-3 if y_fb is None else float(y_fb)
         k, _, cl_poles = control.lqr(lin.A, lin.B, q * np.eye(3), r)
         self.K = np.asarray(k)
@@ -202,7 +204,7 @@ class LQRObserverController(EventController):
 
     def y_desired(self, j):
         """Eq. (9) ``j`` samples after the switch (the lower seat before it)."""
-        return desired_trajectory(self.y_fb, self.v_fb, self.model.y_seat,
+        return desired_trajectory(self.y_fb, self.v_fb, self._y_seat,
                                   j * self.sample_time, self.beyond)
 
     def _pull_in(self, x_hat):
@@ -212,7 +214,7 @@ class LQRObserverController(EventController):
         supply then pulls it in.  Never for the paper's observer."""
         if self.estimator is None:
             return False
-        gap = x_hat[0] + self.lin.y0 + self.model.y_seat
+        gap = x_hat[0] + self._y0 + self._y_seat
         return self._hover >= _HOVER_SAMPLES or (self._touched and x_hat[1] > 0.0
                                                  and gap < _RECAPTURE_GAP)
 
@@ -221,19 +223,19 @@ class LQRObserverController(EventController):
         sample's voltage is chosen."""
         if self.estimator is not None:
             e = self.estimator.correct_state(s)
-            return [e[0] - self.lin.y0, e[1], e[2] - self.lin.c0]
-        z, dd, y_dev = self._z, self._dd, s.y - self.lin.y0
+            return [e[0] - self._y0, e[1], e[2] - self._c0]
+        z, dd, y_dev = self._z, self._dd, s.y - self._y0
         self._cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
         return [self._cz[i] + dd[i][1] * y_dev for i in range(3)]
 
     def _feedback(self, y_r, x_hat, s):
         """LQR voltage deviation for the reference ``y_r`` (m)."""
-        r = self.N * (y_r - self.lin.y0)
+        r = self.N * (y_r - self._y0)
         if self.estimator is not None:
             return r - sum(map(mul, self._k, x_hat))
         # Tustin feedthrough: u = c - K (Cd z + Dd_u u + Dd_y y), solved for u
         c = r - sum(self._kc[j] * self._z[j] for j in range(3)) \
-            - self._kdy * (s.y - self.lin.y0)
+            - self._kdy * (s.y - self._y0)
         return c / (1.0 + self._kdu)
 
     def _advance(self, x_hat, u_l, u_u, s):
@@ -242,7 +244,7 @@ class LQRObserverController(EventController):
         if self.estimator is not None:
             self.estimator.predict(u_l, u_u)
             return x_hat
-        z, dd, y_dev = self._z, self._dd, s.y - self.lin.y0
+        z, dd, y_dev = self._z, self._dd, s.y - self._y0
         x_hat = [self._cz[i] + dd[i][0] * u_dev + dd[i][1] * y_dev for i in range(3)]
         self._z = tuple(sum(self._ad[i][j] * z[j] for j in range(3))
                         + self._bd[i][0] * u_dev + self._bd[i][1] * y_dev for i in range(3))
@@ -253,7 +255,7 @@ class LQRObserverController(EventController):
         x_hat = self._observe(s)
         if self.phase in ('release', 'preset'):
             self.phase = 'preset'
-            y_hat = x_hat[0] + self.lin.y0
+            y_hat = x_hat[0] + self._y0
             if y_hat <= self.y_switch or (self.turn_switch and y_hat < 0.0 and x_hat[1] >= 0.0):
                 self.phase = 'feedback'
                 self.switch_index = s.k
@@ -282,15 +284,15 @@ class LQRObserverController(EventController):
             # landed by the plan only (a noisy estimate): press on past the seat
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            u_l = self.clip(self.u_eq + self._feedback(-self.model.y_seat - self.beyond, x_hat, s))
+            u_l = self.clip(self.u_eq + self._feedback(-self._y_seat - self.beyond, x_hat, s))
         elif self.phase == 'landed':
             u_l = self.u_hold
         else:
             u_l = self.clip(self._preset(s.k))
         u_u = self.release_voltage(s)
         x_hat = self._advance(x_hat, u_l, u_u, s)
-        y_hat = x_hat[0] + self.lin.y0
-        gap = y_hat + self.model.y_seat
+        y_hat = x_hat[0] + self._y0
+        gap = y_hat + self._y_seat
         if self.phase == 'feedback':
             self._near = self._near + 1 if gap < _LANDED_GAP else 0
             hovering = self.estimator is not None and gap < _HOVER_GAP and \
@@ -300,16 +302,16 @@ class LQRObserverController(EventController):
             # with a noisy sensor the observer's estimate never rests within 10 um:
             # then the plan's own landing time (plus a margin) says landed (an
             # estimator's estimate rests on the seat)
-            planned = self.estimator is None and y_d <= -self.model.y_seat and \
+            planned = self.estimator is None and y_d <= -self._y_seat and \
                 s.k - self.switch_index >= self._planned_landing + _LANDED_MARGIN
             if self._near >= _LANDED_SAMPLES or planned:
                 self.phase = 'landed'
-        if self.phase == 'feedback' and y_d > -self.model.y_seat:
+        if self.phase == 'feedback' and y_d > -self._y_seat:
             self._planned_landing = s.k - self.switch_index + 1
         elif self.phase == 'landed' and gap > self.recatch_gap:
             # it turned back before the seat held it: catch it again
             self.phase, self._holding, self._near = 'feedback', False, 0
-        self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self.lin.c0,
+        self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self._c0,
                         'y_d': y_d, 'y_r': y_r}
         return u_l, u_u
 
