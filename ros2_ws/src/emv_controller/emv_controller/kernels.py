@@ -10,9 +10,10 @@ operation order (the same names: ``_rk4`` = emv_plant's ``rk4_step``,
 ``_taylor2``, ``_matmul``, ``_predict_covariance``, ``_scalar_update`` of
 ekf.py and estimation.py), so that a compiled core gives the reference's
 voltages to rounding (tests/test_controller_kernels.py holds them to 1e-12 on
-whole events).  The reference stays CPython list code: these kernels run
-uncompiled would cost ten times its time.  Python's ``min`` / ``max`` are
-kept exactly (``_max``, ``_min``: which argument wins with a NaN).
+whole events).  The reference stays CPython list code: run uncompiled
+(``NUMBA_DISABLE_JIT=1``) these kernels give the same voltages at twice its
+time (measured: 284 against 147 us per lqr+ekf sample).  Python's ``min`` /
+``max`` are kept exactly (``_max``, ``_min``: which argument wins with a NaN).
 
 The models' equations are here too (the models stay plain Python), for the
 models with kernels (:data:`KINDS`); their parameters come from the model
@@ -32,17 +33,15 @@ except ImportError as error:   # pragma: no cover - numba is in requirements.txt
     raise ImportError('compiled=True needs numba (requirements.txt pins numba==0.68.1); '
                       'without it use compiled=False') from error
 
-from emv_plant.models.base import ActuatorModel
-from emv_plant.models.hoffmann2003 import Hoffmann2003
+from emv_plant.models.hoffmann2003 import Hoffmann2003, Hoffmann2003Printed
 from emv_plant.models.peterson2006 import Peterson2006
 
 __all__ = ['KINDS', 'acceleration', 'ekf_correct', 'ekf_params', 'ekf_predict',
            'flux_from_current', 'model_params']
 
 HOFFMANN, PETERSON = 0, 1
-#: model class -> kernel kind (subclasses count: hoffmann2003_printed differs
-#: only in a parameter)
-KINDS = {Hoffmann2003: HOFFMANN, Peterson2006: PETERSON}
+#: model class -> kernel kind (exact classes: a subclass may change the equations)
+KINDS = {Hoffmann2003: HOFFMANN, Hoffmann2003Printed: HOFFMANN, Peterson2006: PETERSON}
 
 # forward-difference steps of ekf.py: position (m), velocity (m/s), coil (relative)
 _DY, _DV, _DC = 1.0e-9, 1.0e-4, 1.0e-7
@@ -56,8 +55,8 @@ _DY, _DV, _DC = 1.0e-9, 1.0e-4, 1.0e-7
 def model_params(model):
     """``(kind, parameters)`` of ``model`` for the model kernels; ValueError for
     a model without kernels.  Parameters start with ``y_seat``, ``mass``."""
-    kind = next((k for cls, k in KINDS.items() if isinstance(model, cls)), None)
-    if kind is None or type(model).stiffness_rate is not ActuatorModel.stiffness_rate:
+    kind = KINDS.get(type(model))
+    if kind is None:
         raise ValueError(f"{model.name}: no compiled kernels (models with them: "
                          f"{', '.join(sorted(cls.name for cls in KINDS))}); use compiled=False")
     if kind == HOFFMANN:
@@ -149,12 +148,10 @@ def _min(a, b):
 
 def ekf_params(ekf):
     """The parameter vector of the EKF kernels for an ``ExtendedKalman``."""
-    kind, mp = model_params(ekf.model)
-    if ekf.n_model != 4:
-        raise ValueError(f'{ekf.model.name}: the EKF kernels take 4 model states')
+    kind, mp = model_params(ekf.model)   # models of 4 states (y, v, both fluxes)
     from emv_controller.ekf import _UNSEATED_V, UNSEAT
     m, noise, pn = ekf.model, ekf.noise, ekf.process
-    s = m.seated_state(1, 0.0)
+    s = m.seated_state(1, 0.0)   # substeps as ekf.py's predict: a constant rate for these models
     n_sub = min(max(math.ceil(ekf.sample_time * m.stiffness_rate(s) / ekf.rate_step), 1),
                 ekf.max_substeps)
     head = [ekf.n, -1 if ekf._i_force is None else ekf._i_force,
