@@ -6,9 +6,10 @@ For ``lqr`` with its ``ekf`` estimator on ``hoffmann2003`` and ``posflux`` on
 from release, each core in closed loop with its own ``Simulator`` and seeded
 noisy ``Sensors`` (no ROS), timing every ``update()`` call.  Prints p50 / p99
 microseconds per sample against the 10 us of a 10 kHz loop, the compiled
-core's p50 over its ``feedback`` samples alone (the costliest phase), and the start-up
-time of the compiled core (its design, and in its first row the import of
-numba and the kernels: the cache load, or the compile on a cold cache).  Run: ``python benchmarks/controller_kernels.py`` in a shell that
+core's p50 over its ``feedback`` samples alone (the costliest phase), and the
+start-up time of the compiled core (its design, and in its first row the
+import of numba and the kernels: the cache load, or the compile on a cold
+cache).  Run: ``python benchmarks/controller_kernels.py`` in a shell that
 sourced ``scripts/env.sh``.
 """
 

@@ -490,8 +490,8 @@ def _clip_to_stroke(x, p, seat, ys):
     return seat
 
 
-@njit('int64(float64[::1], float64[:, ::1], float64[::1], float64[:, ::1], int64, float64, float64, '
-      'float64, float64, float64, float64[::1])', cache=True)
+@njit('int64(float64[::1], float64[:, ::1], float64[::1], float64[:, ::1], int64, '
+      'float64, float64, float64, float64, float64, float64[::1])', cache=True)
 def ekf_correct(x, p, x_out, p_out, seat, y, i_l, i_u, phi_l, phi_u, ep):
     """ExtendedKalman.correct on state ``x`` and covariance ``p`` (in place) by
     the readings of one sample, copied to ``x_out``, ``p_out``; returns the seat."""
