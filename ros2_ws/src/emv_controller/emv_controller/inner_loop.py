@@ -13,7 +13,8 @@ import time
 from collections import Counter
 
 from emv_controller.estimators import ESTIMATORS
-from emv_controller.registry import AUTO, CONTROLLERS, ESTIMATING, OWN_OBSERVER, make_controller
+from emv_controller.registry import (AUTO, COMPILED, CONTROLLERS, ESTIMATING, OWN_OBSERVER,
+                                     make_controller)
 from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import MEASUREMENT, FieldError
 from emv_plant.models import MODELS, make_model
@@ -44,6 +45,9 @@ PARAMETERS = (
     Spec('max_event_samples', 200, 'integer in [10, 100000]',
          lambda x: type(x) is int and 10 <= x <= 100000,
          'an event that has not landed after this many samples is a miss'),
+    Spec('compiled', True, 'true | false', one_of(True, False),
+         'numba kernels where they exist (lqr with the ekf, posflux; models hoffmann2003 '
+         'and peterson2006): the same commands to the bit, about 15x faster for lqr'),
     Spec('post_landing_samples', 20, 'integer in [0, 10000]',
          lambda x: type(x) is int and 0 <= x <= 10000,
          'samples recorded after landing before the event ends'),
@@ -81,7 +85,17 @@ class InnerLoop:
         self.params = dict(p, supply_voltage=supply)
         self.log = log
         t0 = time.monotonic()
-        core = make_controller(p['controller'], model, p['sample_time'], supply, p['estimator'])
+        self.compiled = p['compiled'] and p['controller'] in COMPILED
+        try:
+            core = make_controller(p['controller'], model, p['sample_time'], supply,
+                                   p['estimator'], **({'compiled': True} if self.compiled else {}))
+        except ValueError as err:
+            if not self.compiled:
+                raise
+            log('warning', f'no compiled kernels here ({err}): the pure-Python reference runs')
+            self.compiled = False
+            core = make_controller(p['controller'], model, p['sample_time'], supply,
+                                   p['estimator'])
         self.design_time = time.monotonic() - t0
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
                                        p['max_event_samples'], p['post_landing_samples'])
@@ -105,14 +119,15 @@ class InnerLoop:
         return {'controller': core.name, 'model': core.model.name,
                 'sample_time': self.params['sample_time'],
                 'supply_voltage': self.params['supply_voltage'],
-                'hold_voltage': self.runner.u_hold, 'design_time': self.design_time}
+                'hold_voltage': self.runner.u_hold, 'design_time': self.design_time,
+                'compiled': self.compiled}
 
     def describe(self):
         """One line: what runs, for the start-up log."""
         core = self.runner.core
         return (f"controller {core.name} ({core.reference}) on model {core.model.name}, "
                 f"supply {self.params['supply_voltage']} V, hold {self.runner.u_hold:.3g} V, "
-                f'designed in {self.design_time:.2f} s')
+                f"designed in {self.design_time:.2f} s{', compiled' if self.compiled else ''}")
 
     # -- measurements ---------------------------------------------------------
 

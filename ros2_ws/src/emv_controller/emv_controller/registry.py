@@ -6,7 +6,7 @@ from emv_controller.lqr_observer import LQRObserverController
 from emv_controller.pi_current import PICurrentController
 from emv_controller.posflux import PositionFluxController
 
-__all__ = ['AUTO', 'CONTROLLERS', 'ESTIMATING', 'OWN_OBSERVER', 'make_controller']
+__all__ = ['AUTO', 'COMPILED', 'CONTROLLERS', 'ESTIMATING', 'OWN_OBSERVER', 'make_controller']
 
 #: name -> EventController subclass
 CONTROLLERS = {cls.name: cls for cls in (LQRObserverController, PositionFluxController,
@@ -22,6 +22,10 @@ OWN_OBSERVER = 'luenberger'
 #: the ``estimator`` option that picks ``ekf`` where a controller takes one, its
 #: own observer elsewhere
 AUTO = 'auto'
+
+
+#: controllers with compiled kernels (``compiled=True``: emv_controller.kernels)
+COMPILED = ('lqr', 'posflux')
 
 
 def make_controller(name, model, sample_time, supply_voltage, estimator=OWN_OBSERVER,
