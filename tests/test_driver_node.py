@@ -31,6 +31,20 @@ PWM = 'sys/class/pwm/pwmchip0'
 IIO = 'sys/bus/iio/devices/iio:device0'
 
 
+_started = []   # processes of the running test
+
+
+@pytest.fixture(autouse=True)
+def _reap():
+    """A failed test leaves no process behind (a driver left running holds a core)."""
+    yield
+    while _started:
+        proc = _started.pop()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+
+
 @pytest.fixture
 def root():
     """A fake tree on a tmpfs where there is one (replaced files cost no disk)."""
@@ -173,8 +187,10 @@ def _env(domain):
 def _driver(root, domain, *params):
     args = [sys.executable, '-m', 'emv_plant.driver_node', '--ros-args',
             '-p', f'root:={root}', '-p', f'calibration_file:={CAL}', *params]
-    return subprocess.Popen(args, env=_env(domain), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(args, env=_env(domain), stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
+    _started.append(proc)
+    return proc
 
 
 @pytest.mark.parametrize('param, name', [('sample_time:=0.5', 'sample_time'),
@@ -236,10 +252,11 @@ def _loop_once(root, ros_context, t_s='0.002'):
     returns the event record's header, the fake's summary and the outputs."""
     domain = ros_context.get_domain_id()
     os.makedirs(root)
-    procs = [subprocess.Popen([sys.executable, '-m', 'emv_plant.fake_device', '--root', root,
-                               '--calibration', CAL, '--model', 'peterson2006',
-                               '--direction-lines', '0', '1'],
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)]
+    procs = _started      # reaped if the test fails
+    procs.append(subprocess.Popen([sys.executable, '-m', 'emv_plant.fake_device', '--root', root,
+                                   '--calibration', CAL, '--model', 'peterson2006',
+                                   '--direction-lines', '0', '1'],
+                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     client = None
     try:
         end = time.monotonic() + 20
