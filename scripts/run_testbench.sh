@@ -150,7 +150,9 @@ if [ $composed = true ]; then   # one process, logged as the supervisor (it ends
 elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: hardware + controller
   plant=loop
   timing=(-p "sample_time:=$sample_time")
-  loop_args=(--ros-args -p "controller:=$controller" -p "model:=$model" "${timing[@]}")
+  # the loop's thread alone at SCHED_FIFO 50, below the guard's 60 (the guard must
+  # preempt a stalled loop): the other processes never preempt a sample
+  loop_args=(--ros-args -p "controller:=$controller" -p "model:=$model" "${timing[@]}" -p priority:=50)
   if [ $realtime = true ]; then
     start loop emv_controller realtime_loop "${loop_args[@]}" -p hardware:=simulator \
       -p "sensor_noise:=$noise" "${plant_args[@]}"
@@ -167,7 +169,7 @@ elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: ha
       fake_summary=$out/device.json
       start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
         --step "$(awk -v t="$sample_time" 'BEGIN { print (t < 1e-4 ? t : 1e-4) }')" \
-        --summary "$fake_summary" \
+        --summary "$fake_summary" --priority 40 \
         --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
       for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
       # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes
@@ -188,7 +190,7 @@ if [ $plant = loop ]; then   # the loop is the controller; the supervisor waits 
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
     -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" -p controller_node:=realtime_loop \
     -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
-    -p "plant_truth:=$realtime"
+    -p "plant_truth:=$realtime" -p measurement_seats:=false
   watched=(loop recorder)
 fi
 if [ $composed = false ] && [ $plant = plant ]; then   # lock-step: plant and controller nodes

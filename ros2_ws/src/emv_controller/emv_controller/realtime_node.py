@@ -6,14 +6,14 @@ controller share one thread that reads, updates and writes every sample on
 absolute deadlines (:mod:`emv_plant.realtime`).  ROS carries only what
 leaves the loop:
 
-- Out: /emv/measurement and /emv/voltage_command every sample, the event
-  records, and (simulator) /emv/plant_truth, /emv/plant_contact and /clock.
-  The loop hands them to a publisher thread through bounded queues and never
-  waits for DDS: a sample that finds its queue full is dropped from the
-  topics and counted (``dropped_samples``); an event record is never dropped.
-  A thread, not a process: the messages are formed from values the loop
-  already holds, at the cost of sharing the GIL (the loop's switch interval
-  is set short so the publisher never holds it long).
+- Out: /emv/measurement and /emv/voltage_command every sample and (simulator)
+  /emv/plant_truth, /emv/plant_contact and /clock go through a pipe to a
+  publisher process of their own (:mod:`emv_controller.sample_publisher`:
+  from a thread of this process they cost 41 % missed deadlines at 10 kHz,
+  the GIL and the DDS writes it holds); a sample that finds the pipe full is
+  dropped from the topics and counted (``dropped_samples``), the loop never
+  waits.  Event records (one per event) go to a publisher thread here and
+  are never dropped.
 - In: valve commands, feedforward and the emergency stop are queued by the
   executor and taken by the loop before its next sample, so the hardware
   and the controller are touched by the loop thread alone.
@@ -28,7 +28,9 @@ Run: ``ros2 run emv_controller realtime_loop --ros-args -p hardware:=driver
 --params-file emv_plant/config/driver.yaml -p controller:=posflux``.
 """
 
+import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -40,13 +42,12 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop, Rejected
-from emv_plant.contract import (CLOCK, EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
-                                MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND,
-                                VOLTAGE_COMMAND)
+from emv_controller.sample_publisher import SampleChannel
+from emv_plant.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+                                MEASUREMENT, VALVE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.hardware import HARDWARE
 from emv_plant.heartbeat import GuardLost, Link
-from emv_plant.lockstep import ArrayPublisher, ClockPublisher
 from emv_plant.node_tools import declare_specs, run_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 from emv_plant.plant import Rejected as HardwareRejected
@@ -60,9 +61,9 @@ LOOP_PARAMETERS = (
          'the hardware interface: the simulator (a real-time HIL plant) or the driver'),
     Spec('spin_time', SPIN, '[0, 0.01] s', finite(0.0, 0.01),
          'the last stretch before each deadline that is busy-waited, not slept'),
-    Spec('queue_length', 20000, 'integer in [16, 1000000]',
-         lambda x: type(x) is int and 16 <= x <= 1000000,
-         'samples the publisher thread may lag before samples are dropped from the topics'),
+    Spec('priority', 0, 'integer in [0, 99]', lambda x: type(x) is int and 0 <= x <= 99,
+         'SCHED_FIFO priority of the loop thread alone (0: leave it as it is); the '
+         'publisher and executor threads keep theirs'),
     Spec('publish_samples', True, 'true | false', one_of(True, False),
          'publish measurement and voltage command (and truth) every sample; false: only '
          'event records leave the loop (they hold every sample of an event)'),
@@ -98,19 +99,14 @@ class RealtimeLoopNode(Node):
         self.deadlines = Deadlines(inner_p['sample_time'], spin=loop_p['spin_time'])
         self.stats = LoopStats(self.deadlines)
         self.failure = None
-        self.dropped = 0
         self.hardware_rejected = 0
         self._inbox = deque()                      # callables for the loop thread
-        n = loop_p['queue_length']
-        self._samples = deque(maxlen=n)            # (measurement, command, truth, contacts)
         self._records = deque()                    # never dropped
-        self._m_pub = ArrayPublisher(self, MEASUREMENT, EMV_QOS)
-        self._c_pub = ArrayPublisher(self, VOLTAGE_COMMAND, EMV_QOS)
         self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
-        if self.simulated:
-            self._truth_pub = ArrayPublisher(self, PLANT_TRUTH, EMV_QOS)
-            self._contact_pub = ArrayPublisher(self, PLANT_CONTACT, EMV_QOS)
-            self._clock_pub = ClockPublisher(self, CLOCK, EMV_QOS)
+        self.samples, self._sample_proc = None, None
+        if loop_p['publish_samples']:
+            self.samples, self._sample_proc = _start_sample_publisher(
+                'simulator' if self.simulated else 'driver')
         self.create_subscription(Float64MultiArray, FEEDFORWARD.topic, self._on_feedforward,
                                  EMV_QOS)
         self.create_subscription(Float64MultiArray, VALVE_COMMAND.topic, self._on_valve_command,
@@ -166,17 +162,24 @@ class RealtimeLoopNode(Node):
         (u_l, u_u), record = out
         if record is not None:    # counted here: the loop thread owns the inner loop
             self._records.append((record, self.loop.finished(record)))
-        if not self.params['publish_samples']:
+        if self.samples is None:
             return
-        if len(self._samples) == self._samples.maxlen:
-            self.dropped += 1
         hw = self.hardware
-        self._samples.append((m, (m[MEASUREMENT.i_n], u_l, u_u),
-                              hw.truth() if self.simulated else None,
-                              hw.contacts if self.simulated else ()))
+        if self.simulated:
+            for c in hw.contacts:
+                self.samples.contact(c)
+            self.samples.sample(m, u_l, u_u, hw.truth())
+        else:
+            self.samples.sample(m, u_l, u_u)
 
     def _run(self):
         sys.setswitchinterval(_SWITCH_INTERVAL)
+        priority = self.params['priority']
+        if priority:
+            try:   # pid 0: this thread only
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except (OSError, AttributeError) as err:
+                self.get_logger().warning(f'loop thread not at SCHED_FIFO {priority}: {err}')
         try:
             run_loop(self._read, self._update, self._write, self._publish, self.deadlines,
                      self._stop.is_set, stats=self.stats)
@@ -191,29 +194,16 @@ class RealtimeLoopNode(Node):
     # -- the publisher thread ---------------------------------------------------
 
     def _publish_loop(self):
-        samples, records = self._samples, self._records
+        records = self._records
         while True:
             while records:
                 rec, line = records.popleft()
                 self._rec_pub.publish(EVENT_RECORD.pack(rec.header(), rec.rows))
                 self.get_logger().info(line)
-            while samples:
-                m, cmd, truth, contacts = samples.popleft()
-                if truth is not None:
-                    self._clock_pub.publish(truth[1])
-                    self._truth_pub.publish(truth)
-                    for c in contacts:
-                        self._contact_pub.publish((c.t, c.v, float(c.seat)))
-                self._m_pub.publish(m)
-                self._c_pub.publish(cmd)
-                if records:
-                    break
-            if self._stop.is_set() and not samples and not records and \
-                    not self._thread.is_alive():
+            if self._stop.is_set() and not self._thread.is_alive():
                 self._stopped_publishing.set()
                 return
-            if not samples and not records:
-                time.sleep(_PUBLISH_PERIOD)
+            time.sleep(_PUBLISH_PERIOD)
 
     # -- executor callbacks: queued for the loop ----------------------------------
 
@@ -252,7 +242,7 @@ class RealtimeLoopNode(Node):
         out.update({'events': loop.events, 'seat': loop.runner.seat,
                     'in_event': loop.runner.busy, 'controller_rejected': dict(loop.rejected),
                     'hardware_refused': self.hardware_rejected,
-                    'dropped_samples': self.dropped})
+                    'dropped_samples': self.samples.dropped if self.samples else 0})
         out.update({f'loop_{k}': v for k, v in self.stats.figures().items()})
         return out
 
@@ -263,6 +253,12 @@ class RealtimeLoopNode(Node):
             self._thread.join(timeout=2.0)
         errors = self.hardware.close()
         self._stopped_publishing.wait(timeout=5.0)
+        if self.samples is not None:     # end of the pipe: the publisher drains and exits
+            self.samples.close()
+            try:
+                self._sample_proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._sample_proc.kill()
         line = f'realtime_loop: {self.stats.line()}; status: {self.status()}'
         if errors:
             line += f'; errors while switching off: {errors}'
@@ -270,6 +266,15 @@ class RealtimeLoopNode(Node):
             self.get_logger().info(line)
         else:
             print(line, file=sys.stderr)
+
+
+def _start_sample_publisher(kind):
+    """The pipe and the process that publishes what comes through it."""
+    r, w = os.pipe()
+    proc = subprocess.Popen([sys.executable, '-m', 'emv_controller.sample_publisher', str(r),
+                             kind, '--ros-args', '--log-level', 'warn'], pass_fds=(r,))
+    os.close(r)
+    return SampleChannel(w), proc
 
 
 def _terminate(signum, frame):

@@ -38,6 +38,9 @@ from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 from emv_plant.readiness import ReadyWatch, announce_ready
 
+# the per-sample fields of an event record
+_S = EVENT_RECORD.samples
+
 __all__ = ['PARAMETERS', 'SupervisorNode', 'main']
 
 PARAMETERS = (
@@ -97,6 +100,10 @@ PARAMETERS = (
     Spec('plant_truth', True, 'true | false', one_of(True, False),
          'true: a simulator (figures from /emv/plant_truth and /emv/plant_contact); false: '
          'real hardware (from /emv/measurement and the event records; no impact velocity)'),
+    Spec('measurement_seats', True, 'true | false', one_of(True, False),
+         'plant_truth false: follow the seat in every /emv/measurement sample; false: from '
+         "the event records' positions only (a 10 kHz real-time loop spares the supervisor "
+         'the third of a core its measurement subscription costs)'),
     Spec('state_file', '', 'file path, or empty', lambda x: isinstance(x, str),
          'written atomically after every cycle; if it exists at start-up the run resumes '
          'from it (schedule and learned feedforward)'),
@@ -165,8 +172,9 @@ class SupervisorNode(Node):
                                      EMV_QOS)
         else:   # the armature's seat as the sensors tell it
             self._y_seat = make_model(p['model']).y_seat
-            self.create_subscription(Float64MultiArray, MEASUREMENT.topic, self._on_measurement,
-                                     EMV_QOS)
+            if p['measurement_seats']:
+                self.create_subscription(Float64MultiArray, MEASUREMENT.topic,
+                                         self._on_measurement, EMV_QOS)
         self._plant_params = AsyncParameterClient(self, p['plant_node'])
         wall_timer(self, _TICK, self._on_tick)
         self.diagnostics = attach_diagnostics(self, self.status)
@@ -249,6 +257,9 @@ class SupervisorNode(Node):
         self._records.append((time.monotonic(), header, rows))
 
     def _ingest(self, header, rows):
+        if not (self.params['plant_truth'] or self.params['measurement_seats']):
+            for r in rows:          # the seats from the record's positions
+                self._on_sample(r[_S.i_n], r[_S.i_t], seat_of(r[_S.i_y], self._y_seat))
         contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
             header, rows, self._y_seat)
         m = self.sup.record(header, rows, contacts, list(self.truth))
@@ -335,7 +346,7 @@ class SupervisorNode(Node):
             MEASUREMENT.topic,)
         if any(self.count_publishers(topic) == 0 for topic in plant):
             return False
-        if not self.truth:
+        if not self.truth and (self.params['plant_truth'] or self.params['measurement_seats']):
             return False     # matched, but the data path is up only once sample 0 arrived
         recorder = self.params['wait_for_recorder']
         if recorder and (self.ready.instance(recorder) is None or not all(

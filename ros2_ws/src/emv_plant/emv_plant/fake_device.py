@@ -259,6 +259,9 @@ def main(argv=None):
     ap.add_argument('--poll', type=float, default=None,
                     help='s slept between iterations (default: half the step)')
     ap.add_argument('--summary', help='also write the JSON summary to this file')
+    ap.add_argument('--priority', type=int, default=0,
+                    help='SCHED_FIFO priority (0: leave it): the physics, which on a rig '
+                    'never waits for the CPU')
     a = ap.parse_args(argv)
     try:
         cal = load_calibration(a.calibration)
@@ -272,6 +275,11 @@ def main(argv=None):
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.append(1))
     print(f'fake_device: {dev.model.name}, supply {dev.supply} V, tree {a.root}', flush=True)
+    if a.priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.priority))
+        except OSError as err:
+            print(f'fake_device: not at SCHED_FIFO {a.priority}: {err}', file=sys.stderr)
     pause = 0.5 * a.step if a.poll is None else a.poll
     precise_sleep()    # a pause of half a step, not 50 us more
     while not stop:
