@@ -38,7 +38,9 @@ own pace (the ROS runs keep going until stopped).
 * peak memory (VmHWM of /proc/PID/status just before the stop) of every node
   process, beside the smallest node (``open_loop_node``).
 
-Targets (issue 7) are printed with the shortfall where one is missed.
+Targets (issues 7 and 13) are printed with the shortfall where one is missed.  The
+no-ROS ceiling runs the compiled kernels (numba) the nodes run, beside the
+pure-Python reference in the same run.
 """
 
 import argparse
@@ -71,7 +73,9 @@ SUPERVISOR = os.path.join(INSTALL, 'emv_ilc', 'lib', 'emv_ilc', 'ilc_supervisor'
 COMPOSED = os.path.join(INSTALL, 'emv_bringup', 'lib', 'emv_bringup', 'composed')
 RECORDER = os.path.join(INSTALL, 'emv_bringup', 'lib', 'emv_bringup', 'recorder_node')
 TARGETS = {'multi_process_samples_per_s': 10000, 'composed_samples_per_s': 20000,
-           'composed_ratio_to_ceiling': 0.5, 'learning_100_cycles_composed_wall_s': 10.0}
+           'composed_ratio_to_ceiling': 0.5, 'learning_100_cycles_composed_wall_s': 10.0,
+           # issue 13: compiled kernels
+           'ceiling_samples_per_s': 100000, 'composed_realtime_factor_10khz': 1.0}
 _LOG_TIME = re.compile(r'\[(\d+\.\d+)\]')
 
 
@@ -107,20 +111,23 @@ def _env(domain):
 
 # -- the no-ROS ceiling ------------------------------------------------------------
 
-def no_ros_loop(cycles, sample_time=1.0e-4, repeats=3):
-    """Samples/s of plant + valve-event controller in one process, no ROS (best of repeats)."""
+def no_ros_loop(cycles, sample_time=1.0e-4, repeats=3, compiled=True):
+    """Samples/s of plant + valve-event controller (lqr with its ekf, as controller_node
+    runs it) in one process, no ROS (best of repeats); ``compiled`` False: the
+    pure-Python reference plant and controller."""
     from emv_controller.registry import make_controller
     from emv_controller.valve_event import ValveEventRunner
     from emv_plant.parameters import check
     from emv_plant.plant import Plant
     from emv_plant.models import make_model
     model = make_model('hoffmann2003')
-    core = make_controller('lqr', model, sample_time, model.default_supply)
+    core = make_controller('lqr', model, sample_time, model.default_supply, 'ekf',
+                           compiled=compiled)
     gap = round(0.005 / sample_time)
     best = None
     for _ in range(repeats):
         runner = ValveEventRunner(core, 1, 200, 20)
-        plant = Plant(check({'model': 'hoffmann2003', 'sample_time': sample_time}))
+        plant = Plant(check({'model': 'hoffmann2003', 'sample_time': sample_time}), compiled)
         n = events = auto_at = 0
         m = plant.measurement()
         t0 = time.perf_counter()
@@ -364,6 +371,10 @@ def _target(value, target, higher=True, unit=''):
 def table(r):
     ceil, ceil20 = r['ceiling'], r['ceiling_20khz']
     rows = [('figure', 'measured', 'reference (same run)', 'ratio / note')]
+    py = r['ceiling_python']
+    rows.append(('no-ROS ceiling (compiled kernels), samples/s', _f(ceil['samples_per_s']),
+                 f"{_f(py['samples_per_s'])} pure Python",
+                 _target(ceil['samples_per_s'], TARGETS['ceiling_samples_per_s'])))
     for kind, label in (('processes', 'multi-process lock-step, samples/s'),
                         ('pinned', 'multi-process, both on one CPU, samples/s'),
                         ('stock', 'multi-process, stock executor (fallback), samples/s'),
@@ -383,7 +394,9 @@ def table(r):
         rows.append((f'real-time factor, {kind}: 10 kHz / 20 kHz',
                      f"{x['samples_per_s'] * 1e-4:.2f} / {x20['samples_per_s'] * 5e-5:.2f}",
                      f"{ceil['samples_per_s'] * 1e-4:.2f} / {ceil20['samples_per_s'] * 5e-5:.2f}"
-                     ' no-ROS', '>= 1: faster than the rig'))
+                     ' no-ROS', _target(x['samples_per_s'] * 1e-4,
+                                        TARGETS['composed_realtime_factor_10khz'])
+                     if kind == 'composed' else '>= 1: faster than the rig'))
     for kind in ('processes', 'pinned', 'stock', 'composed'):
         x = r['loop'][kind]
         rows.append((f'loop period p50 / p99, {kind}, us',
@@ -441,6 +454,7 @@ def main(argv=None):
     print('no-ROS ceiling ...', file=sys.stderr)
     r['ceiling'] = no_ros_loop(args.cycles, 1e-4, 1 if args.quick else 3)
     r['ceiling_20khz'] = no_ros_loop(args.cycles, 5e-5, 1 if args.quick else 3)
+    r['ceiling_python'] = no_ros_loop(args.cycles, 1e-4, 1, compiled=False)
     r['loop'], r['loop_20khz'] = {}, {}
     for kind in ('processes', 'pinned', 'stock', 'composed'):
         print(f'lock-step {kind} ...', file=sys.stderr)

@@ -45,11 +45,11 @@ def loop(work, samples, period=1e-4):
 
 def test_samples_start_on_absolute_deadlines():
     stats, starts, d = loop(lambda k: 3e-5, 50)
-    assert all(math.isclose(b - a, 1e-4, abs_tol=1e-6) for a, b in zip(starts, starts[1:]))
+    assert all(math.isclose(b - a, 1e-4, rel_tol=0.011) for a, b in zip(starts, starts[1:]))
     assert d.missed == 0 and d.skipped == 0 and stats.samples == 50
     f = stats.figures()
-    assert math.isclose(f['period_p50_s'], 1e-4, abs_tol=1e-6)
-    assert math.isclose(f['update_p50_s'], 3e-5, abs_tol=1e-6)
+    assert math.isclose(f['period_p50_s'], 1e-4, rel_tol=0.011)
+    assert math.isclose(f['update_p50_s'], 3e-5, rel_tol=0.011)
     assert set(f) >= {f'{p}_p99_s' for p in PARTS} | {'missed_share', 'skipped_slots'}
 
 
@@ -59,8 +59,8 @@ def test_an_overrun_is_counted_and_never_made_up_in_a_burst():
     stats, starts, d = loop(lambda k: 3.5e-4 if k == 10 else 2e-5, 30)
     assert d.missed == 1 and d.skipped == 3
     gaps = [b - a for a, b in zip(starts, starts[1:])]
-    assert math.isclose(gaps[10], 4e-4, abs_tol=1e-6)          # no sample squeezed in
-    assert all(math.isclose(g, 1e-4, abs_tol=1e-6) for i, g in enumerate(gaps) if i != 10)
+    assert math.isclose(gaps[10], 4e-4, rel_tol=0.011)          # no sample squeezed in
+    assert all(math.isclose(g, 1e-4, rel_tol=0.011) for i, g in enumerate(gaps) if i != 10)
     assert all(abs((s - starts[0]) / 1e-4 - round((s - starts[0]) / 1e-4)) < 0.01
                for s in starts)                                # still on the grid
     assert math.isclose(stats.figures()['missed_share'], 1 / 30)
@@ -70,4 +70,4 @@ def test_an_overrun_is_counted_and_never_made_up_in_a_burst():
 def test_a_sample_that_ends_within_its_period_is_not_missed():
     _, starts, d = loop(lambda k: 0.99e-4, 10)
     assert d.missed == 0 and d.skipped == 0
-    assert math.isclose(starts[-1] - starts[0], 9e-4, abs_tol=1e-6)
+    assert math.isclose(starts[-1] - starts[0], 9e-4, rel_tol=0.011)

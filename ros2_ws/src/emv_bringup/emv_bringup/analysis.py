@@ -87,7 +87,9 @@ def load(bag):
     # from an event record: the plant re-publishes sample 0 during discovery
     rows = next((rows for _, rows in records if len(rows) > 1), None)
     t = EVENT_RECORD.samples.i_t
-    sample_time = float(rows[1][t] - rows[0][t]) if rows else 1e-4
+    # the median step: on hardware t is when each sample was taken
+    steps = sorted(float(b[t] - a[t]) for a, b in zip(rows, rows[1:])) if rows else [1e-4]
+    sample_time = steps[len(steps) // 2]
     return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop)
 
 
@@ -143,7 +145,8 @@ def summarise(run, model='', controller='', device=None):
     for header, rows in run.records:
         event = int(header[EVENT_RECORD.header.i_event])
         t_leave = leave_time(seats, -event, rows[0][EVENT_RECORD.samples.i_t]) if rows else None
-        contacts = run.contacts if run.truth else measured_impact(header, rows, y_seat)
+        contacts = run.contacts if run.truth else measured_impact(header, rows, y_seat,
+                                                                  sample_time=run.sample_time)
         m = event_metrics(header, rows, run.sample_time, contacts, t_leave,
                           gas.get(int(header[0]), 0.0))
         cycles.append(m)

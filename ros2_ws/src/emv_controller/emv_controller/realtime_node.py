@@ -294,8 +294,10 @@ def main(args=None):
     def on_exit(node):
         node.shutdown()
         failed.append(node.failure is not None)
+    # the stock executor: it wakes only for its work, so it rarely takes the GIL
+    # from the loop (the fast path polls every 20 ms)
     status = run_node(_make_node, args, until=lambda node: node.failure is not None,
-                      on_exit=on_exit)
+                      on_exit=on_exit, stock=False)
     return 1 if any(failed) else status
 
 

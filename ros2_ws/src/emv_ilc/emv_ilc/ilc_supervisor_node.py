@@ -261,7 +261,7 @@ class SupervisorNode(Node):
             for r in rows:          # the seats from the record's positions
                 self._on_sample(r[_S.i_n], r[_S.i_t], seat_of(r[_S.i_y], self._y_seat))
         contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
-            header, rows, self._y_seat)
+            header, rows, self._y_seat, sample_time=self.params['sample_time'])
         m = self.sup.record(header, rows, contacts, list(self.truth))
         if m is None:
             return self._reject('unexpected_record', f'cycle {header[0]:.0f}, event '

@@ -43,9 +43,11 @@ def leave_time(truth, origin, t_from):
 #: the truth-free impact velocity is given where the velocity changes by at most
 #: this much (m/s, or this share of it) within the last sample before the seat
 IMPACT_TOLERANCE, IMPACT_SHARE = 0.02, 0.1
+# a sample step this far (share of the period) off the period is irregular
+_IRREGULAR = 0.25
 
 
-def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
+def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
     """``[(t, v, seat, bound)]`` of the event's impact as the sensors saw it, or ``[]``.
 
     Without a simulator's /emv/plant_contact (real hardware).  The contact
@@ -60,7 +62,7 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
     for an honest figure: ``v`` is None (unknown), never a guess.
     """
     event = int(header[H.i_event])
-    dt = rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0
+    dt = sample_time or (rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0)
 
     def velocity(j):
         v = rows[j][S.i_v_hat]
@@ -73,7 +75,9 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP):
             continue
         if not dt > 0.0:
             return []
-        if k < 4:         # fewer than three velocity samples in flight
+        steps = [rows[j][S.i_t] - rows[j - 1][S.i_t] for j in range(max(k - 3, 1), k + 1)]
+        if k < 4 or any(abs(step - dt) > _IRREGULAR * dt for step in steps):
+            # fewer than three velocity samples in flight, or not on the period
             return [(rows[k][S.i_t], None, event, math.inf)]
         v2, v1, v0 = velocity(k - 3), velocity(k - 2), velocity(k - 1)
         bound = abs(v0 - 2.0 * v1 + v2)

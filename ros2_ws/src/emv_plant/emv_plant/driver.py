@@ -5,7 +5,8 @@ Per sample (:meth:`Driver.read`): beat the guard's heartbeat and toggle the
 heartbeat line (each if there is one), read the ADC channels, calibrate,
 check the safety limits, re-apply the held command with the newly measured
 supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
-CONTRACT.md (``t = n * sample_time``; NaN for flux that is not measured).  The caller
+CONTRACT.md (``t``: the instant it was taken, from the first sample, so a
+skipped slot shows; NaN for flux that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -125,6 +126,7 @@ class Driver:
         self.latency = Timing('command_latency')  # measurement n taken -> command n applied
         self._taken = [math.nan] * _LATENCY_WINDOW
         self._last_tick = None
+        self._t0 = None             # instant of sample 0
         self.n = 0                  # next sample to measure
         self.held_n = -1
         self.held = (0.0, 0.0)
@@ -203,7 +205,9 @@ class Driver:
         self._output()
         n = self.n
         self.n += 1
-        return (float(n), n * self.sample_time, y, i_l, i_u, phi_l, phi_u)
+        if self._t0 is None:
+            self._t0 = now
+        return (float(n), now - self._t0, y, i_l, i_u, phi_l, phi_u)
 
     # -- command --------------------------------------------------------------
 

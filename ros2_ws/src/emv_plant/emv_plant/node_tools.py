@@ -33,12 +33,12 @@ def declare_specs(node, specs, runtime=()):
     return {s.name: node.get_parameter(s.name).value for s in specs}
 
 
-def run_node(make_node, args=None, until=None, on_exit=None):
+def run_node(make_node, args=None, until=None, on_exit=None, stock=False):
     """``main()`` of a node executable: :func:`run_nodes` with one node."""
-    return run_nodes([(make_node, until, on_exit)], args)
+    return run_nodes([(make_node, until, on_exit)], args, stock)
 
 
-def run_nodes(components, args=None):
+def run_nodes(components, args=None, stock=False):
     """``main()`` of an executable running one or more nodes in one process.
 
     ``components`` holds ``(make_node, until, on_exit)`` per node.  The nodes
@@ -47,7 +47,8 @@ def run_nodes(components, args=None):
     spun by one loop (:func:`emv_plant.lockstep.spin`: the fast lock-step
     loop, or the stock executor) until shutdown (Ctrl-C, SIGTERM) or until
     one ``until(node)`` is true; each ``on_exit(node)`` runs, in order, before
-    the nodes are destroyed.  ``until`` and ``on_exit`` may be None.
+    the nodes are destroyed.  ``until`` and ``on_exit`` may be None;
+    ``stock``: the stock executor (see :func:`emv_plant.lockstep.spin`).
     """
     rclpy.init(args=args)
     nodes = []
@@ -67,7 +68,7 @@ def run_nodes(components, args=None):
     else:
         done = (lambda: any(until(node) for until, node in stops)) if stops else None
     try:
-        lockstep.spin(nodes, nodes[0].context, done)
+        lockstep.spin(nodes, nodes[0].context, done, stock=stock)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -35,9 +35,10 @@ def check_command(n, u_l, u_u):
 
 
 class Plant:
-    """Simulator + actuator + sensors built from checked plant_node parameters."""
+    """Simulator + actuator + sensors built from checked plant_node parameters;
+    ``compiled`` False runs the pure-Python reference simulator (benchmarks)."""
 
-    def __init__(self, p):
+    def __init__(self, p, compiled=True):
         options = {'eddy_currents': True} if p['eddy_currents'] else {}
         self.model = make_model(p['model'], **options).scaled(
             **{name: p[f'{name}_scale'] for name in SCALE_NAMES})
@@ -47,7 +48,7 @@ class Plant:
         # compiled samples (emv_plant.kernels): equal to the Python ones to the bit
         self.sim = Simulator(self.model, p['sample_time'], p['initial_state'],
                              p['initial_hold_voltage'], p['gas_force_peak'], p['restitution'],
-                             compiled=True)
+                             compiled=compiled)
         self.actuator = Actuator(p['supply_voltage'], p['pwm_bits'])
         self.sensors = Sensors(self.model, p['sensor_noise'], p['seed'],
                                p['position_noise_open'], p['position_noise_closed'],

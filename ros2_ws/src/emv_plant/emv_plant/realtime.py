@@ -18,7 +18,7 @@ time of each part of a sample (read, update, write, publish).
 import ctypes
 import math
 import time
-from collections import deque
+from collections import Counter
 
 __all__ = ['Deadlines', 'LoopStats', 'PARTS', 'Timing', 'precise_sleep', 'run_loop']
 
@@ -42,13 +42,22 @@ def precise_sleep():
 
 
 class Timing:
-    """Mean, standard deviation and worst of a series of durations (s), and the
-    median and 99th percentile of the latest ``window`` of them."""
+    """Mean, standard deviation, worst, median and 99th percentile of a series
+    of durations (s) over the whole run.
 
-    def __init__(self, name, window=4096):
+    The percentiles come from bins 1 % wide (a figure is its bin's upper
+    edge, so it is at most 1 % high): adding is a counter increment and a
+    report scans a few hundred bins, where sorting a window of samples held
+    the GIL for milliseconds and cost a real-time loop its deadlines.
+    """
+
+    _FLOOR = 1.0e-7                 # s: durations below count in the first bin
+    _WIDTH = math.log(1.01)
+
+    def __init__(self, name):
         self.name = name
         self.count, self.total, self.squares, self.worst = 0, 0.0, 0.0, 0.0
-        self.recent = deque(maxlen=window)
+        self.bins = Counter()
 
     def add(self, d):
         """Record duration ``d``."""
@@ -56,7 +65,15 @@ class Timing:
         self.total += d
         self.squares += d * d
         self.worst = max(self.worst, d)
-        self.recent.append(d)
+        self.bins[int(math.log(d / self._FLOOR) / self._WIDTH) if d > self._FLOOR else 0] += 1
+
+    def _quantile(self, q):
+        need, seen = q * self.count, 0
+        for b in sorted(self.bins):
+            seen += self.bins[b]
+            if seen >= need:
+                return min(self._FLOOR * math.exp((b + 1) * self._WIDTH), self.worst)
+        return self.worst
 
     def figures(self):
         """``<name>_s`` (mean), ``_jitter_s``, ``_max_s``, ``_p50_s``, ``_p99_s``
@@ -66,10 +83,8 @@ class Timing:
         if not self.count:
             return dict.fromkeys(keys, math.nan)
         mean = self.total / self.count
-        ranked = sorted(self.recent)
         return dict(zip(keys, (mean, max(self.squares / self.count - mean * mean, 0.0) ** 0.5,
-                               self.worst, ranked[len(ranked) // 2],
-                               ranked[min(len(ranked) - 1, int(0.99 * len(ranked)))])))
+                               self.worst, self._quantile(0.5), self._quantile(0.99))))
 
 
 class Deadlines:
