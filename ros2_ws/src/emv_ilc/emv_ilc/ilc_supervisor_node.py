@@ -116,6 +116,8 @@ _GRAPH_TOPICS = (CLOCK, MEASUREMENT.topic, PLANT_TRUTH.topic, PLANT_CONTACT.topi
                  FEEDFORWARD.topic, CYCLE_METRICS.topic)
 # wall time a record waits for the contact / truth messages of its event
 _SETTLE = 0.02
+# s a record waits at most for the plant's samples up to its end
+_TRUTH_WAIT = 1.0
 
 
 def _wire(x):
@@ -293,9 +295,20 @@ class SupervisorNode(Node):
 
     # -- schedule ---------------------------------------------------------------
 
+    def _settled(self, arrived, header, rows):
+        """A record is ingested once the plant's samples up to its end are in (in
+        real time they come from another process), or after ``_TRUTH_WAIT`` s;
+        at least ``_SETTLE`` s after it arrived (contacts travel on their own topic)."""
+        waited = time.monotonic() - arrived
+        if waited < _SETTLE:
+            return False
+        caught_up = not self.params['plant_truth'] or (
+            self._truth_n is not None and rows and self._truth_n >= rows[-1][_S.i_n])
+        return caught_up or waited >= _TRUTH_WAIT
+
     def _on_tick(self):
         sup = self.sup
-        while self._records and time.monotonic() - self._records[0][0] >= _SETTLE:
+        while self._records and self._settled(*self._records[0]):
             self._ingest(*self._records.popleft()[1:])
         if self._plant_restarted:
             self._plant_restarted = False
@@ -392,7 +405,9 @@ class SupervisorNode(Node):
     def _check_seat(self):
         """The next event leaves the seat the valve is on."""
         sup = self.sup
-        if self.truth and self.truth[-1][1] == sup.next_event:
+        # (in real time the per-sample topics may lag the last record: not yet news)
+        current = self._truth_n is not None and self._truth_n >= (sup.last_n or 0)
+        if self.truth and current and self.truth[-1][1] == sup.next_event:
             # the valve moved without us (resumed after the controller finished the
             # cycle in flight, or a miss caught on the seat it left) or not at all
             # (a lost command): the other way, then
