@@ -126,7 +126,10 @@ def test_measurements_commands_and_emergency_stop_on_the_wire(ros_context, root)
         m = client.meas[-1]
         assert m.layout.dim[0].label == MEASUREMENT.label
         n, t, y, i_l, i_u, phi_l, phi_u = m.data
-        assert t == pytest.approx(n * 0.002)
+        # t: the instant the sample was taken (a skipped slot shows), never early
+        assert t >= n * 0.002 - 1e-3
+        ts = [msg.data[1] for msg in client.meas[-3:]]
+        assert ts == sorted(ts) and len(set(ts)) == 3
         assert abs(y) < 1e-5 and abs(i_l) < 1e-2 and abs(i_u) < 1e-2
         assert math.isnan(phi_l) and math.isnan(phi_u)   # no flux sensor: NaN
         # a good command reaches the PWM (duty = u / measured 180 V supply)
@@ -321,3 +324,57 @@ def test_the_controller_lands_the_armature_through_driver_and_fake_device(root, 
         if landed:
             break
     assert attempts[-1][0], attempts
+
+
+@pytest.mark.slow
+def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_context):
+    """fake_device <- files -> realtime_loop (driver and posflux in one process, one loop,
+    2 ms, two events of its own): every event ends on a seat, every impact the
+    sensors tell agrees with the device's true one (10 % or 0.02 m/s) and the
+    others are unknown, never a soft figure for a hard impact; the coils end
+    disabled and the loop's statistics are in its shutdown line."""
+    from emv_bringup.analysis import arrivals
+    from emv_ilc.metrics import IMPACT_SHARE, IMPACT_TOLERANCE, measured_impact
+    tree, summary = os.path.join(root, 'bench'), os.path.join(root, 'device.json')
+    domain = ros_context.get_domain_id()
+    _started.append(subprocess.Popen(
+        [sys.executable, '-m', 'emv_plant.fake_device', '--root', tree, '--calibration', CAL,
+         '--model', 'peterson2006', '--direction-lines', '0', '1', '--summary', summary],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+    end = time.monotonic() + 30
+    while not os.path.exists(f'{tree}/{READY}') and time.monotonic() < end:
+        time.sleep(0.02)
+    loop = subprocess.Popen(
+        [sys.executable, '-m', 'emv_controller.realtime_node', '--ros-args', '--params-file',
+         os.path.join(CONFIG, 'driver.yaml'), '-p', 'hardware:=driver', '-p', f'root:={tree}',
+         '-p', f'calibration_file:={CAL}', '-p', 'model:=peterson2006',
+         '-p', 'controller:=posflux', '-p', 'sample_time:=0.002', '-p', 'direction:=sysfs',
+         '-p', 'current_limit:=24.0', '-p', 'watchdog_timeout:=0.25', '-p', 'auto_cycles:=2',
+         '-p', 'auto_interval:=0.05'],
+        env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _started.append(loop)
+    client = Client(ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(client)
+    try:
+        spin_until(ex, lambda: len(client.records) >= 2 or loop.poll() is not None, timeout=90)
+    finally:
+        client.destroy_node()
+    for proc in _started[::-1]:
+        proc.send_signal(signal.SIGINT)
+    outs = [proc.communicate(timeout=30)[0] for proc in _started]
+    assert len(client.records) == 2, outs[1]
+    assert enabled(tree) == ['0', '0']
+    assert 'missed deadlines' in outs[1]        # the loop's statistics at shutdown
+    with open(summary) as f:
+        device = json.load(f)
+    todo = iter(arrivals(device['contacts'], 1))
+    h = EVENT_RECORD.header
+    for header, rows in client.records:
+        event, seat = int(header[h.i_event]), int(header[h.i_seat])
+        assert seat in (-1, 1)
+        true = next(todo)['v'] if seat == event else None
+        impact = measured_impact(header, rows, 4.0e-3, sample_time=0.002)
+        if impact and impact[0][1] is not None:
+            assert true is not None
+            assert abs(impact[0][1] - true) <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(true))

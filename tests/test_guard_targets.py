@@ -3,7 +3,8 @@ driver_node: 20 SIGKILLs of the driver while a coil is energized (hold,
 preset, feedback) disable every PWM channel within 20 ms (p99), and the
 fake's coil currents then decay; a stalled sampling loop (SIGSTOP) is caught
 within 3 sample periods + 10 ms; no channel is enabled after any end of
-``run_testbench.sh --driver``: Ctrl-C, SIGTERM, a driver crash, a guard crash.
+``run_testbench.sh --driver`` (the guarded realtime_loop): Ctrl-C, SIGTERM, a driver
+crash, a guard crash.
 
 Latency = the ``enable`` file's modification time (written by the guard)
 minus the instant of the signal, both on the system's real-time clock, so
@@ -254,7 +255,8 @@ def test_no_channel_is_enabled_after_any_end_of_run_testbench(tmp_path, ros_doma
         elif end == 'sigterm':
             proc.send_signal(signal.SIGTERM)
         else:
-            os.kill(_children(guard, 'driver_node') if end == 'driver crash' else guard,
+            # the guarded driver is the real-time loop (driver and controller in one process)
+            os.kill(_children(guard, 'realtime_loop') if end == 'driver crash' else guard,
                     signal.SIGKILL)
         out = proc.communicate(timeout=120)[0]
         enabled = [read_attr(f'{root}/{PWM}/pwm{ch}/enable') for ch in (0, 1)]
@@ -263,7 +265,7 @@ def test_no_channel_is_enabled_after_any_end_of_run_testbench(tmp_path, ros_doma
     assert proc.returncode == code, out
     assert f'run_testbench: guard: pwmchip0 pwm0, pwm1 disabled under {root}' in out, out
     assert enabled == ['0', '0']
-    log = (tmp_path / 'run' / 'logs' / 'driver.log').read_text()
-    assert {'driver crash': 'GUARD TRIP driver_killed: driver_node',
+    log = (tmp_path / 'run' / 'logs' / 'loop.log').read_text()
+    assert {'driver crash': 'GUARD TRIP driver_killed: realtime_loop',
             'guard crash': 'SAFETY TRIP guard_lost: the guard has died'}.get(
                 end, 'exited 0; pwmchip0 pwm0, pwm1 disabled') in log, log

@@ -179,7 +179,8 @@ class InnerLoop:
             return
         if self.pending is None and self._auto_left and n >= self._auto_at:
             self._auto_left -= 1
-            self.pending = (self.events, -self.runner.last_event, n)
+            # away from the seat it is on (a miss caught on the seat it left: again)
+            self.pending = (self.events, -(self.runner.seat or self.runner.last_event), n)
         if self.pending is not None and n >= self.pending[2]:
             cycle, event, n_start = self.pending
             self.pending = None

@@ -45,6 +45,12 @@ def leave_time(truth, origin, t_from):
 IMPACT_TOLERANCE, IMPACT_SHARE = 0.02, 0.1
 # a sample step this far (share of the period) off the period is irregular
 _IRREGULAR = 0.25
+# an armature that came this near the target seat (m) and then this far back (more
+# than the ripple of a creeping approach)
+# may have touched it unseen between samples
+_NEAR, _TURNED = 0.5e-3, 0.1e-3
+# the core's phase index from which v_hat is no estimate of the flight (landed)
+_LANDED = 3
 
 
 def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
@@ -66,12 +72,19 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
 
     def velocity(j):
         v = rows[j][S.i_v_hat]
-        if math.isfinite(v) or j < 1:
+        if (math.isfinite(v) and rows[j][S.i_phase] < _LANDED) or j < 1:
             return v
         return (rows[j][S.i_y] - rows[j - 1][S.i_y]) / dt
 
+    closest = math.inf            # nearest approach to the target seat so far (m)
     for k in range(1, len(rows)):
-        if event * rows[k][S.i_y] < y_seat - gap:
+        left = y_seat - event * rows[k][S.i_y]
+        if left > gap:
+            if closest < _NEAR and left > closest + _TURNED:
+                # it came near the seat and turned back between samples: a touch the
+                # sensor may not have seen (hit and pulled off within a sample)
+                return [(rows[k][S.i_t], None, event, math.inf)]
+            closest = min(closest, left)
             continue
         if not dt > 0.0:
             return []
@@ -90,7 +103,11 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
         a = event * (v0 - v1) / dt                   # towards the seat (m/s^2)
         speed = event * v0
         reach = speed * speed + 2.0 * a * left       # (speed at the seat)^2
-        v = event * math.sqrt(reach) if speed > 0.0 and reach > 0.0 else v0
+        if not (speed > 0.0 and reach > 0.0):
+            # braked to a stop short of the seat at that deceleration: the impact
+            # lies between 0 and the last speed, nearer than the samples can tell
+            return [(rows[k][S.i_t], None, event, max(abs(speed), bound))]
+        v = event * math.sqrt(reach)
         honest = bound <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(v))
         return [(rows[k][S.i_t], v if honest else None, event, bound)]
     return []
