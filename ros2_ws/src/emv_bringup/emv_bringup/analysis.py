@@ -89,7 +89,8 @@ def load(bag):
     t = EVENT_RECORD.samples.i_t
     # the median step: on hardware t is when each sample was taken
     steps = sorted(float(b[t] - a[t]) for a, b in zip(rows, rows[1:])) if rows else [1e-4]
-    sample_time = steps[len(steps) // 2]
+    # (to 12 digits: a lock-step t = n T gives T itself, as the live nodes have it)
+    sample_time = float(f'{steps[len(steps) // 2]:.12g}')
     return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop)
 
 

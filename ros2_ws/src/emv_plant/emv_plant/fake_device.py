@@ -256,8 +256,9 @@ def main(argv=None):
                     default=(_DEFAULTS['pwm_channel_l'], _DEFAULTS['pwm_channel_u']))
     ap.add_argument('--direction-lines', type=int, nargs=2, default=None,
                     help='sysfs GPIO lines of the lower / upper coil (H-bridge)')
-    ap.add_argument('--poll', type=float, default=None,
-                    help='s slept between iterations (default: half the step)')
+    ap.add_argument('--poll', type=float, default=3.0e-4,
+                    help='s slept between iterations (default 0.3 ms; a 10 kHz loop wants '
+                    'half its period)')
     ap.add_argument('--summary', help='also write the JSON summary to this file')
     ap.add_argument('--priority', type=int, default=0,
                     help='SCHED_FIFO priority (0: leave it): the physics, which on a rig '
@@ -280,8 +281,8 @@ def main(argv=None):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.priority))
         except OSError as err:
             print(f'fake_device: not at SCHED_FIFO {a.priority}: {err}', file=sys.stderr)
-    pause = 0.5 * a.step if a.poll is None else a.poll
-    precise_sleep()    # a pause of half a step, not 50 us more
+    pause = a.poll
+    precise_sleep()    # a pause as asked, not 50 us more
     while not stop:
         dev.poll(time.monotonic())
         time.sleep(pause)
