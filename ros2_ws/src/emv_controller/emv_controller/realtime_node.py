@@ -29,7 +29,6 @@ Run: ``ros2 run emv_controller realtime_loop --ros-args -p hardware:=driver
 """
 
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -48,7 +47,7 @@ from emv_plant.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWA
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.hardware import HARDWARE
 from emv_plant.heartbeat import GuardLost, Link
-from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.node_tools import declare_specs, run_hardware_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 from emv_plant.plant import Rejected as HardwareRejected
 from emv_plant.readiness import announce_ready
@@ -277,28 +276,9 @@ def _start_sample_publisher(kind):
     return SampleChannel(w), proc
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt   # unwinds the spin loop: hardware safe in shutdown()
-
-
-def _make_node():
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _terminate)
-    return RealtimeLoopNode()
-
-
 def main(args=None):
     """Entry point of the ``realtime_loop`` executable (exit 1 after a loop error)."""
-    failed = []
-
-    def on_exit(node):
-        node.shutdown()
-        failed.append(node.failure is not None)
-    # the stock executor: it wakes only for its work, so it rarely takes the GIL
-    # from the loop (the fast path polls every 20 ms)
-    status = run_node(_make_node, args, until=lambda node: node.failure is not None,
-                      on_exit=on_exit, stock=False)
-    return 1 if any(failed) else status
+    return run_hardware_node(RealtimeLoopNode, args)
 
 
 if __name__ == '__main__':

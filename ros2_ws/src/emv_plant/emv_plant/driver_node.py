@@ -19,7 +19,6 @@ Run: ``ros2 run emv_plant driver_node --ros-args --params-file config/driver.yam
 (or ``install/emv_plant/lib/emv_plant/driver_node`` where no ``ros2`` CLI exists).
 """
 
-import signal
 import sys
 import threading
 import time
@@ -32,7 +31,7 @@ from emv_plant.contract import EMERGENCY_STOP, EMV_QOS, FieldError, MEASUREMENT,
 from emv_plant.driver import PARAMETERS, Driver, check
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.heartbeat import GuardLost, Link
-from emv_plant.node_tools import declare_specs, run_node
+from emv_plant.node_tools import declare_specs, run_hardware_node
 from emv_plant.plant import Rejected
 from emv_plant.realtime import Deadlines, LoopStats, run_loop
 from emv_plant.sysfs import write_attr
@@ -151,29 +150,10 @@ def _nothing(*_):
     return None
 
 
-def _terminate(signum, frame):
-    raise KeyboardInterrupt   # unwinds the spin loop: PWM off in shutdown()
-
-
-def _make_node():
-    # after rclpy.init, replacing its handlers: they shut the context down under
-    # the spinning executor, which may then raise instead of returning
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _terminate)
-    return DriverNode()
-
-
 def main(args=None):
     """Entry point of the ``driver_node`` executable (exit 1 after a driver error)."""
     sys.setswitchinterval(2.0e-4)   # the sampling thread gets the GIL within 0.2 ms
-    failed = []
-
-    def on_exit(node):
-        node.shutdown()
-        failed.append(node.failure is not None)
-    status = run_node(_make_node, args, until=lambda node: node.failure is not None,
-                      on_exit=on_exit)
-    return 1 if any(failed) else status
+    return run_hardware_node(DriverNode, args)
 
 
 if __name__ == '__main__':

@@ -360,21 +360,19 @@ def _next_timer(nodes, now):
     return now + (max(min(due), 0) * 1e-9 if due else 1.0)
 
 
-def spin(nodes, context, until=None, slow_period=SLOW_PERIOD, stock=False):
+def spin(nodes, context, until=None, slow_period=SLOW_PERIOD):
     """Run the callbacks of ``nodes`` until shutdown or until ``until()`` is true.
 
     Fast path: the hand-driven wait set over every subscription, with a stock
     executor for the rest every ``slow_period`` s, when a timer is due and
-    whenever nothing arrives.  Fallback (``fast`` false, or ``stock``): the
-    stock executor alone, woken only by its work (and every ``IDLE_WAIT``
-    s): what a process with a real-time thread beside it wants.  Raises
+    whenever nothing arrives.  Fallback (``fast`` false): the stock executor alone.  Raises
     ``ExternalShutdownException`` when the context is shut down (Ctrl-C).
     """
     executor = SingleThreadedExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
     try:
-        if stock or not fast:
+        if not fast:
             while context.ok() and not (until is not None and until()):
                 executor.spin_once(timeout_sec=IDLE_WAIT)
             return

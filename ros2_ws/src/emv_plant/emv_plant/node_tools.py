@@ -1,6 +1,7 @@
 """What every node of the graph does the same way: declare its parameter specs
 and run as an executable."""
 
+import signal
 import sys
 
 import rclpy
@@ -10,7 +11,7 @@ from rclpy.executors import ExternalShutdownException
 
 from emv_plant import lockstep
 
-__all__ = ['declare_specs', 'run_node', 'run_nodes', 'wall_timer']
+__all__ = ['declare_specs', 'run_hardware_node', 'run_node', 'run_nodes', 'wall_timer']
 
 
 def wall_timer(node, period, callback):
@@ -33,12 +34,37 @@ def declare_specs(node, specs, runtime=()):
     return {s.name: node.get_parameter(s.name).value for s in specs}
 
 
-def run_node(make_node, args=None, until=None, on_exit=None, stock=False):
+def run_node(make_node, args=None, until=None, on_exit=None):
     """``main()`` of a node executable: :func:`run_nodes` with one node."""
-    return run_nodes([(make_node, until, on_exit)], args, stock)
+    return run_nodes([(make_node, until, on_exit)], args)
 
 
-def run_nodes(components, args=None, stock=False):
+def _terminate(signum, frame):
+    raise KeyboardInterrupt   # unwinds the spin loop: the hardware safe in shutdown()
+
+
+def run_hardware_node(cls, args=None):
+    """``main()`` of a node that holds hardware (``driver_node``, ``realtime_loop``):
+    SIGINT and SIGTERM unwind the spin loop, ``node.shutdown()`` runs at every
+    end, and the exit code is 1 once ``node.failure`` is set."""
+    failed = []
+
+    def make():
+        # after rclpy.init, replacing its handlers: they shut the context down under
+        # the spinning executor, which may then raise instead of returning
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, _terminate)
+        return cls()
+
+    def on_exit(node):
+        node.shutdown()
+        failed.append(node.failure is not None)
+    status = run_node(make, args, until=lambda node: node.failure is not None,
+                      on_exit=on_exit)
+    return 1 if any(failed) else status
+
+
+def run_nodes(components, args=None):
     """``main()`` of an executable running one or more nodes in one process.
 
     ``components`` holds ``(make_node, until, on_exit)`` per node.  The nodes
@@ -47,8 +73,7 @@ def run_nodes(components, args=None, stock=False):
     spun by one loop (:func:`emv_plant.lockstep.spin`: the fast lock-step
     loop, or the stock executor) until shutdown (Ctrl-C, SIGTERM) or until
     one ``until(node)`` is true; each ``on_exit(node)`` runs, in order, before
-    the nodes are destroyed.  ``until`` and ``on_exit`` may be None;
-    ``stock``: the stock executor (see :func:`emv_plant.lockstep.spin`).
+    the nodes are destroyed.  ``until`` and ``on_exit`` may be None.
     """
     rclpy.init(args=args)
     nodes = []
@@ -68,7 +93,7 @@ def run_nodes(components, args=None, stock=False):
     else:
         done = (lambda: any(until(node) for until, node in stops)) if stops else None
     try:
-        lockstep.spin(nodes, nodes[0].context, done, stock=stock)
+        lockstep.spin(nodes, nodes[0].context, done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
