@@ -1,6 +1,9 @@
 """driver_node on the wire against a fake sysfs / IIO tree: measurements,
 commands, the emergency-stop topic, parameter errors, shutdown (SIGINT,
-SIGTERM, an exception), and the hardware-free loop with the real controller."""
+SIGTERM, an exception); and the hardware-free loop: realtime_loop (driver
+and controller in one process) on fake_device, judged by the device's truth.
+(A controller_node over DDS beside driver_node lands only now and then: a
+round trip per sample is longer than a sample, docs/realtime.md.)"""
 
 import json
 import math
@@ -248,82 +251,6 @@ def test_an_exception_disables_the_pwm_and_is_logged(root, ros_context):
     assert proc.returncode != 0
     assert 'SAFETY TRIP exception: ValueError' in out
     assert enabled(root) == ['0', '0']
-
-
-def _loop_once(root, ros_context, t_s='0.002'):
-    """One opening event through fake_device, driver_node and controller_node;
-    returns the event record's header, the fake's summary and the outputs."""
-    domain = ros_context.get_domain_id()
-    os.makedirs(root)
-    procs = _started      # reaped if the test fails
-    procs.append(subprocess.Popen([sys.executable, '-m', 'emv_plant.fake_device', '--root', root,
-                                   '--calibration', CAL, '--model', 'peterson2006',
-                                   '--direction-lines', '0', '1'],
-                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
-    client = None
-    try:
-        end = time.monotonic() + 20
-        while not os.path.exists(f'{root}/{READY}') and time.monotonic() < end:
-            time.sleep(0.02)
-        procs.append(subprocess.Popen(
-            [sys.executable, '-m', 'emv_controller.controller_node', '--ros-args',
-             '-p', 'model:=peterson2006', '-p', 'controller:=posflux', '-p', f'sample_time:={t_s}'],
-            # the stock transport: the fast lock-step path (emv_plant.lockstep) answers a
-            # real-time plant's measurements only in part (see the README, Hardware driver)
-            env=dict(_env(domain), EMV_TRANSPORT='stock'), stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True))
-        procs.append(_driver(root, domain, '-p', 'model:=peterson2006', '-p',
-                             f'sample_time:={t_s}', '-p', 'direction:=sysfs',
-                             '-p', 'current_limit:=24.0', '-p', 'watchdog_timeout:=0.25'))
-        client = Client(ros_context)
-        ex = SingleThreadedExecutor(context=ros_context)
-        ex.add_node(client)
-
-        def holding():   # 0.5 s of commands answering the newest measurements
-            return len(client.cmds) > 250 and client.valve.get_subscription_count() and \
-                client.cmds[-1].data[VOLTAGE_COMMAND.i_n] >= client.last_n() - 5
-        spin_until(ex, holding, timeout=40)
-        n_start = client.last_n() + 25
-        for sub in client.per_sample:   # leave the two cores to the loop
-            client.destroy_subscription(sub)
-        client.valve.publish(VALVE_COMMAND.pack((0.0, -1.0, float(n_start))))
-        spin_until(ex, lambda: client.records, timeout=20)
-        spin_for(ex, 0.3)
-        header = client.records[0][0]
-    finally:
-        if client is not None:
-            client.destroy_node()
-        for p in procs[::-1]:
-            p.send_signal(signal.SIGINT)
-        outs = [p.communicate(timeout=20)[0] for p in procs]
-    assert 'PWM disabled' in outs[2], outs[2]
-    return header, json.loads(outs[0].split('fake_device summary: ')[1]), outs
-
-
-def test_the_controller_lands_the_armature_through_driver_and_fake_device(root, ros_context):
-    """Hardware-free loop: fake_device (peterson2006 on files) <- PWM / ADC ->
-    driver_node <- wire -> controller_node (posflux, designed for 2 ms), all
-    separate processes; the test sends one opening event and asks the fake
-    device, which alone knows the true position, where the armature went:
-    it must land on the lower seat and stay there.
-
-    On this shared 2-core machine the rclpy round trip (median 1-3 ms) spikes
-    to tens of ms (p99), and posflux's one-sample release pulse then lasts
-    several samples, drives the holding flux through zero and re-attracts the
-    armature (README, Hardware driver: timing).  So the loop is tried up to
-    three times, each from scratch, and must land at least once.
-    """
-    attempts = []
-    for k in range(3):
-        header, summary, outs = _loop_once(f'{root}/attempt{k}', ros_context)
-        landed = (header[EVENT_RECORD.header.i_landed] == 1.0 and summary['seat'] == -1
-                  and any(c['seat'] == -1 for c in summary['contacts']))
-        attempts.append((landed, summary['contacts'], outs[2].split('status: ')[-1]))
-        print(f'attempt {k}: landed {landed}, contacts {summary["contacts"]}\n'
-              f'driver {attempts[-1][2]}')
-        if landed:
-            break
-    assert attempts[-1][0], attempts
 
 
 @pytest.mark.slow

@@ -49,6 +49,8 @@ _IRREGULAR = 0.25
 # than the ripple of a creeping approach)
 # may have touched it unseen between samples
 _NEAR, _TURNED = 0.5e-3, 0.1e-3
+# a sample within this distance (m) of the seat it left is not yet in flight
+_OFF_SEAT = 0.2e-3
 # the core's phase index from which v_hat is no estimate of the flight (landed)
 _LANDED = 3
 
@@ -89,7 +91,8 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
         if not dt > 0.0:
             return []
         steps = [rows[j][S.i_t] - rows[j - 1][S.i_t] for j in range(max(k - 3, 1), k + 1)]
-        if k < 4 or any(abs(step - dt) > _IRREGULAR * dt for step in steps):
+        if k < 4 or any(abs(step - dt) > _IRREGULAR * dt for step in steps) or any(
+                -event * rows[j][S.i_y] > y_seat - _OFF_SEAT for j in range(k - 3, k)):
             # fewer than three velocity samples in flight, or not on the period
             return [(rows[k][S.i_t], None, event, math.inf)]
         v2, v1, v0 = velocity(k - 3), velocity(k - 2), velocity(k - 1)
