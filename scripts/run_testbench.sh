@@ -191,7 +191,7 @@ if [ $plant = loop ]; then   # the loop is the controller; the supervisor waits 
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
     -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" -p controller_node:=realtime_loop \
     -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
-    -p "plant_truth:=$realtime" -p measurement_seats:=false
+    -p "plant_truth:=$realtime" -p measurement_seats:=false -p truth_lag_wait:=1.0
   watched=(loop recorder)
 fi
 if [ $composed = false ] && [ $plant = plant ]; then   # lock-step: plant and controller nodes

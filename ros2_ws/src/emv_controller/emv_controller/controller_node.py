@@ -23,7 +23,7 @@ from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
                                 VOLTAGE_COMMAND)
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.lockstep import ArrayPublisher, array_subscription
-from emv_plant.node_tools import declare_specs, run_node, wall_timer
+from emv_plant.node_tools import declare_specs, leveled_log, run_node, wall_timer
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 from emv_plant.readiness import announce_ready
 
@@ -45,6 +45,7 @@ class ControllerNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__('controller_node', **node_kwargs)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
+        self._log = leveled_log(self, _LOG_THROTTLE)
         self.loop = InnerLoop(p, self._log)
         self.params = self.loop.params
         self.runner = self.loop.runner
@@ -75,8 +76,6 @@ class ControllerNode(Node):
         """Finished events."""
         return self.loop.events
 
-    def _log(self, level, text):
-        getattr(self.get_logger(), level)(text, throttle_duration_sec=_LOG_THROTTLE)
 
     def _rejected(self, err):
         self._log('warning', f'rejected ({err.cause}, {self.loop.rejected[err.cause]} so far): '

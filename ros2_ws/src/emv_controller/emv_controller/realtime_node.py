@@ -47,7 +47,7 @@ from emv_plant.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWA
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.hardware import HARDWARE
 from emv_plant.heartbeat import GuardLost, Link
-from emv_plant.node_tools import declare_specs, run_hardware_node
+from emv_plant.node_tools import declare_specs, leveled_log, run_hardware_node
 from emv_plant.parameters import Spec, check_specs, finite, one_of
 from emv_plant.plant import Rejected as HardwareRejected
 from emv_plant.readiness import announce_ready
@@ -91,6 +91,7 @@ class RealtimeLoopNode(Node):
         inner_p = check_specs(inner_loop.PARAMETERS,
                               {s.name: values[s.name] for s in inner_loop.PARAMETERS})
         self.params = dict(inner_p, **loop_p)
+        self._log = leveled_log(self, _LOG_THROTTLE)
         self.loop = InnerLoop(inner_p, self._log)
         link = Link.from_environment() if loop_p['hardware'] == 'driver' else None
         self.hardware = make(hw_p, self.get_logger().error, link)
@@ -124,8 +125,6 @@ class RealtimeLoopNode(Node):
         self._publisher.start()
         self._thread.start()
 
-    def _log(self, level, text):
-        getattr(self.get_logger(), level)(text, throttle_duration_sec=_LOG_THROTTLE)
 
     def _rejected(self, err):
         self._log('warning', f'rejected ({err.cause}, {self.loop.rejected[err.cause]} so far): '

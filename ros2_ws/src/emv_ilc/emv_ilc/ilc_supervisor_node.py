@@ -100,6 +100,9 @@ PARAMETERS = (
     Spec('plant_truth', True, 'true | false', one_of(True, False),
          'true: a simulator (figures from /emv/plant_truth and /emv/plant_contact); false: '
          'real hardware (from /emv/measurement and the event records; no impact velocity)'),
+    Spec('truth_lag_wait', 0.0, '[0, 10] s', finite(0.0, 10.0),
+         'real time (a plant whose per-sample topics lag its records): a record waits up '
+         'to this long for the truth up to its end; 0: lock-step, the truth is current'),
     Spec('measurement_seats', True, 'true | false', one_of(True, False),
          'plant_truth false: follow the seat in every /emv/measurement sample; false: from '
          "the event records' positions only (a 10 kHz real-time loop spares the supervisor "
@@ -116,8 +119,6 @@ _GRAPH_TOPICS = (CLOCK, MEASUREMENT.topic, PLANT_TRUTH.topic, PLANT_CONTACT.topi
                  FEEDFORWARD.topic, CYCLE_METRICS.topic)
 # wall time a record waits for the contact / truth messages of its event
 _SETTLE = 0.02
-# s a record waits at most for the plant's samples up to its end
-_TRUTH_WAIT = 1.0
 
 
 def _wire(x):
@@ -296,15 +297,16 @@ class SupervisorNode(Node):
     # -- schedule ---------------------------------------------------------------
 
     def _settled(self, arrived, header, rows):
-        """A record is ingested once the plant's samples up to its end are in (in
-        real time they come from another process), or after ``_TRUTH_WAIT`` s;
-        at least ``_SETTLE`` s after it arrived (contacts travel on their own topic)."""
+        """A record is ingested ``_SETTLE`` s after it arrived (contacts travel on
+        their own topic); with ``truth_lag_wait`` (real time: the plant's samples
+        come from another process) once those up to its end are in, or after
+        that many seconds."""
         waited = time.monotonic() - arrived
         if waited < _SETTLE:
             return False
-        caught_up = not self.params['plant_truth'] or (
-            self._truth_n is not None and rows and self._truth_n >= rows[-1][_S.i_n])
-        return caught_up or waited >= _TRUTH_WAIT
+        wait = self.params['truth_lag_wait'] if self.params['plant_truth'] else 0.0
+        caught_up = self._truth_n is not None and rows and self._truth_n >= rows[-1][_S.i_n]
+        return not wait or caught_up or waited >= wait
 
     def _on_tick(self):
         sup = self.sup

@@ -11,7 +11,8 @@ from rclpy.executors import ExternalShutdownException
 
 from emv_plant import lockstep
 
-__all__ = ['declare_specs', 'run_hardware_node', 'run_node', 'run_nodes', 'wall_timer']
+__all__ = ['declare_specs', 'leveled_log', 'run_hardware_node', 'run_node', 'run_nodes',
+           'wall_timer']
 
 
 def wall_timer(node, period, callback):
@@ -22,6 +23,21 @@ def wall_timer(node, period, callback):
     events and jumps when a plant restarts.
     """
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+def leveled_log(node, throttle):
+    """``log(level, text)`` for a ROS-free core: 'warning' or 'error' on ``node``'s
+    logger, throttled to one line per ``throttle`` s.  One call site per level:
+    rclpy fixes a call site's severity at its first call and raises
+    ``ValueError`` if the same line logs another one later."""
+    logger = node.get_logger()
+
+    def log(level, text):
+        if level == 'error':
+            logger.error(text, throttle_duration_sec=throttle)
+        else:
+            logger.warning(text, throttle_duration_sec=throttle)
+    return log
 
 
 def declare_specs(node, specs, runtime=()):
