@@ -17,7 +17,7 @@ def test_natural_frequency_and_transition_time():
     """Seed 002 Sec. III: w_n = sqrt(k_s/m) = 766 rad/s, half period 4.1 ms.
 
     Table I gives sqrt(158e3 / 0.27) = 764.97 rad/s: the printed 766 is 0.14 %
-    off (a rounding of the paper's; README "Paper findings").
+    off (a rounding of the paper's; docs/paper_findings.md).
     """
     a = jacobian(lambda x: M.derivatives(x, 0.0, 0.0, 0.0), [0.0, 0.0, 0.0, 0.0],
                  (1e-7, 1e-4, 1e-4, 1e-4))
