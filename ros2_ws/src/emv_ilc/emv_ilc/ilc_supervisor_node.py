@@ -23,9 +23,8 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from std_msgs.msg import Float64MultiArray
 
+from emv_controller import inner_loop
 from emv_controller.base import seat_of
-from emv_controller.estimators import ESTIMATORS
-from emv_controller.registry import AUTO, CONTROLLERS, OWN_OBSERVER
 from emv_ilc.learners import SETTINGS
 from emv_ilc.metrics import METRIC_FIELDS, measured_impact
 from emv_ilc.supervisor import Supervisor
@@ -42,6 +41,8 @@ from emv_plant.readiness import ReadyWatch, announce_ready
 _S = EVENT_RECORD.samples
 
 __all__ = ['PARAMETERS', 'SupervisorNode', 'main']
+
+_INNER = {spec.name: spec for spec in inner_loop.PARAMETERS}
 
 PARAMETERS = (
     Spec('cycles', 40, 'integer in [1, 100000]', lambda x: type(x) is int and 1 <= x <= 100000,
@@ -64,13 +65,11 @@ PARAMETERS = (
          'energy: the armature stalled near the seat and was pulled in)'),
     Spec('learn', 'both', 'both | open | close', one_of('both', 'open', 'close'),
          'directions that learn (the other keeps the controller\'s own feedforward)'),
-    Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
-         'the inner loop the learner is designed for (as the controller node)'),
-    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
-         'model the learner is designed on (as the controller node)'),
-    Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
-         one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
-         "the inner loop's state estimate (as the controller node)"),
+    # the inner loop the learner is designed for: the controller node's own specs
+    *(_INNER[name]._replace(description=f'{what} (as the controller node)')
+      for name, what in (('controller', 'the inner loop the learner is designed for'),
+                         ('model', 'model the learner is designed on'),
+                         ('estimator', "the inner loop's state estimate"))),
     Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True), 'sample period'),
     Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
          finite(0.0, 1000.0), 'no feedforward beyond this is released'),
