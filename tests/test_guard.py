@@ -22,7 +22,7 @@ GPIO = 'sys/class/gpio'
 # 2 ms until SIGINT (then off, exit 0); MODE exit1: exits 1 after 50 beats,
 # stall: stops beating after 250, deaf: ignores SIGINT
 STANDIN = textwrap.dedent("""
-    import signal, sys, time
+    import signal, sys, threading, time
     from emv_plant.heartbeat import GuardLost, Link
     from emv_plant.sysfs import write_attr
     root, mode = sys.argv[1], sys.argv[2]
@@ -32,6 +32,7 @@ STANDIN = textwrap.dedent("""
     for path, on in files + [(f'{root}/sys/class/gpio/gpio5/value', 1)]:
         write_attr(path, on)
     stop = []
+    threading.Thread(target=time.sleep, args=(60,), daemon=True).start()   # as DDS's threads
     signal.signal(signal.SIGINT, signal.SIG_IGN if mode == 'deaf' else lambda *_: stop.append(1))
     n = 0
     try:
@@ -209,6 +210,21 @@ def test_a_stop_signal_is_forwarded_and_a_clean_end_exits_0(tmp_path):
     proc.send_signal(signal.SIGINT)
     out = ended(proc, 0, 'exited 0; pwmchip0 pwm0, pwm1 disabled, direction lines 5, 6 inactive')
     assert state(root) == OFF and out.count('\n') == 3   # start-up, first beat, end
+
+
+def test_the_beating_thread_is_the_drivers_highest_priority(tmp_path):
+    """Threads of one SCHED_FIFO priority never preempt each other: the
+    sampling thread must be above the driver's others (which stay real-time:
+    they take the GIL too)."""
+    root = tree(tmp_path)
+    proc = guard(str(root), 'run', '--driver-priority', '40')
+    pid = beating(proc, root)   # the stand-in beats from its main thread: tid = pid
+    priorities = {int(tid): os.sched_getparam(int(tid)).sched_priority
+                  for tid in os.listdir(f'/proc/{pid}/task')}
+    proc.send_signal(signal.SIGINT)
+    out = ended(proc, 0, f'sampling thread {pid} at SCHED_FIFO 40, 1 other thread at 39')
+    assert priorities == {pid: 40, **{t: 39 for t in priorities if t != pid}}, out
+    assert len(priorities) == 2
 
 
 def test_a_driver_error_exit_is_a_trip(tmp_path):

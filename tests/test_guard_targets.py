@@ -6,16 +6,22 @@ within 3 sample periods + 10 ms; no channel is enabled after any end of
 ``run_testbench.sh --driver`` (the guarded realtime_loop): Ctrl-C, SIGTERM, a driver
 crash, a guard crash.
 
-Latency = the ``enable`` file's modification time (written by the guard)
-minus the instant of the signal, both on the system's real-time clock, so
-this test's own scheduling under load does not enter the figure.
+Latency = the instant the fake device saw both channels disabled (its
+line per change, real-time clock, taken after it read the files: an upper
+bound by its poll period, 0.3 ms; it runs at SCHED_FIFO as physics never
+waits for a CPU) minus the instant of the signal, so this test's own
+scheduling under load does not enter the figure.  (The ``enable`` files'
+modification times cannot serve: tmpfs stamps many writes with the last
+timer tick, up to 4 ms before the write.)
 """
 
 import os
 import random
 import signal
+import re
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -40,6 +46,36 @@ PHASES = {'hold': ((0.0, 1.9), (0, 528), '0', (1, 0.2)),        # posflux holds 
           'feedback': ((-60.0, 30.0), (16667, 8333), '1', (0, -0.5))}   # H-bridge reversed
 KILLS = 20
 STOPS = 5
+FAKE_PRIORITY = 55   # SCHED_FIFO of the fake: above the driver (50), below the guard (60)
+
+
+class Fake:
+    """A running fake_device: its tree's ``root`` and the channel changes it saw."""
+
+    CHANGE = re.compile(r'fake_device: pwm(\d+) (enabled|disabled) at real time (\d+) ns')
+
+    def __init__(self, root, proc):
+        self.root, self.proc = root, proc
+        self.changes = []   # (channel, enabled, real-time ns)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            m = self.CHANGE.match(line)
+            if m:
+                self.changes.append((int(m[1]), m[2] == 'enabled', int(m[3])))
+
+    def disabled_after(self, t_ns, timeout=2.0):
+        """Real-time instant (ns) the fake saw the last of both channels
+        disabled after ``t_ns`` (waits up to ``timeout`` for its lines)."""
+        end = time.monotonic() + timeout
+        while True:
+            seen = {ch: t for ch, on, t in list(self.changes) if not on and t >= t_ns}
+            if len(seen) == 2 or time.monotonic() > end:
+                assert len(seen) == 2, f'the fake saw {seen} disabled after the signal'
+                return max(seen.values())
+            time.sleep(0.01)
 
 
 @pytest.fixture
@@ -49,14 +85,14 @@ def fake(tmp_path):
     root = os.path.join(base, f'emv-guard-{os.getpid()}')
     proc = subprocess.Popen([sys.executable, '-m', 'emv_plant.fake_device', '--root', root,
                              '--calibration', CAL, '--model', 'peterson2006',
-                             '--direction-lines', '0', '1'],
+                             '--direction-lines', '0', '1', '--priority', str(FAKE_PRIORITY)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     end = time.monotonic() + 30
     while not os.path.exists(f'{root}/{READY}') and time.monotonic() < end:
         time.sleep(0.02)
-    yield root
+    yield Fake(root, proc)
     proc.send_signal(signal.SIGINT)
-    proc.communicate(timeout=20)
+    proc.wait(timeout=20)
     subprocess.run(['rm', '-rf', root], check=False)
 
 
@@ -108,14 +144,6 @@ def decay(root, cal, timeout=2.0):
         time.sleep(0.02)
         trace.append((time.monotonic() - t0, *currents(root, cal)))
     return trace
-
-
-def disabled_at(root):
-    """Real-time instant (ns) both channels were last written disabled, or None."""
-    paths = [f'{root}/{PWM}/pwm{ch}/enable' for ch in (0, 1)]
-    if any(read_attr(p) != '0' for p in paths):
-        return None
-    return max(os.stat(p).st_mtime_ns for p in paths)
 
 
 @pytest.fixture
@@ -172,13 +200,13 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
     latencies, decays = [], []
     for k in range(KILLS):
         phase = list(PHASES)[k % len(PHASES)]
-        proc = energize(fake, commands, phase)
+        proc = energize(fake.root, commands, phase)
         coil, current = PHASES[phase][3]
         end = time.monotonic() + 10   # the fake lags the outputs when the machine is loaded
-        while currents(fake, cal)[coil] / current < 1.0 and time.monotonic() < end:
+        while currents(fake.root, cal)[coil] / current < 1.0 and time.monotonic() < end:
             time.sleep(0.005)
         time.sleep(rng.uniform(0.0, 0.01 if phase == 'preset' else 0.05))
-        before = currents(fake, cal)
+        before = currents(fake.root, cal)
         assert before[coil] / current >= 1.0, (phase, before)
         pid = driver_pid(proc)
         t_kill = time.time_ns()
@@ -186,9 +214,9 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
         out = proc.communicate(timeout=30)[0]
         assert proc.returncode == EXIT['driver_killed'], out
         assert 'GUARD TRIP driver_killed' in out and 'SIGKILL' in out, out
-        assert outputs(fake) == ((None, None), '0')
-        latencies.append((disabled_at(fake) - t_kill) * 1e-9)
-        trace = decay(fake, cal)
+        assert outputs(fake.root) == ((None, None), '0')
+        latencies.append((fake.disabled_after(t_kill) - t_kill) * 1e-9)
+        trace = decay(fake.root, cal)
         decays.append((phase, trace))
         peak = [max((x[j] for x in trace), key=abs) for j in (1, 2)]
         print(f'kill {k} ({phase}): safe state after {latencies[-1] * 1e3:.2f} ms; coil '
@@ -197,7 +225,8 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
               f'{trace[-1][0]:.2f} s later')
     p50, p99 = percentile(latencies, 0.5), percentile(latencies, 0.99)
     print(f'{KILLS} kills: latency p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms, max '
-          f'{max(latencies) * 1e3:.2f} ms; load {os.getloadavg()}')
+          f'{max(latencies) * 1e3:.2f} ms; load '
+          f'{os.getloadavg()}')
     assert p99 <= 0.020
     for phase, trace in decays:   # to 5 % of the peak within 2 s
         assert trace[-1][0] < 2.0, (phase, trace)
@@ -207,7 +236,7 @@ def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, comm
     limit = 3 * T + 0.010
     detections = []
     for k in range(STOPS):
-        proc = energize(fake, commands, 'hold')
+        proc = energize(fake.root, commands, 'hold')
         time.sleep(0.05)
         pid = driver_pid(proc)
         t_stop = time.time_ns()
@@ -215,8 +244,8 @@ def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, comm
         out = proc.communicate(timeout=30)[0]
         assert proc.returncode == EXIT['heartbeat_stalled'], out
         assert 'GUARD TRIP heartbeat_stalled' in out, out
-        assert outputs(fake) == ((None, None), '0')
-        detections.append((disabled_at(fake) - t_stop) * 1e-9)
+        assert outputs(fake.root) == ((None, None), '0')
+        detections.append((fake.disabled_after(t_stop) - t_stop) * 1e-9)
         print(f'stop {k}: safe state {detections[-1] * 1e3:.2f} ms after SIGSTOP')
     print(f'{STOPS} stops: detection max {max(detections) * 1e3:.2f} ms (limit '
           f'{(3 * T + STALL_MARGIN) * 1e3:.1f} ms, target {limit * 1e3:.1f} ms); load '

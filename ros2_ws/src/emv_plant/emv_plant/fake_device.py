@@ -8,7 +8,9 @@ the actuator model with :class:`emv_plant.simulator.Simulator` under the
 applied voltages ``+/- duty * supply`` (0 V while disabled), and writes the
 ADC raw files from the true state through the inverse calibration.  It
 prints one line per impact (the true impact velocity, which only the fake
-knows) and a JSON summary at exit (SIGINT / SIGTERM).
+knows), one line per change of a channel's ``enable`` as it saw it (with
+the real-time instant, ns, taken after it read the file: the write came
+before it), and a JSON summary at exit (SIGINT / SIGTERM).
 
 The armature rests on its initial seat until the PWM channel of that seat's
 coil is first enabled; the simulation then starts with that coil in the
@@ -123,6 +125,7 @@ class FakeDevice:
         self.lost_samples = 0
         self._now = None
         self._raw = {}
+        self._enabled = (False, False)
         self._open = {}         # path -> Attribute
         # the compiled kernel loads (or compiles) now, not in the first sample
         Simulator(self.model, step, initial_state, compiled=True)
@@ -204,6 +207,7 @@ class FakeDevice:
         self._last_poll = self._now = now
         self._exports()
         u_l, u_u, on_l, on_u = self.voltages()
+        self._report_enables((on_l, on_u))
         u = (u_l, u_u)
         if self.sim is None:
             seat = 1 if self.initial_state == 'closed' else -1
@@ -224,6 +228,15 @@ class FakeDevice:
                 print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
                       f't = {c.t:.6f} s, v = {c.v:+.4f} m/s', flush=True)
         self.write_adc(self.sim.state)
+
+    def _report_enables(self, enabled):
+        if enabled != self._enabled:
+            seen = time.time_ns()
+            for path, was, on in zip(self.pwm, self._enabled, enabled):
+                if on != was:
+                    print(f"fake_device: {os.path.basename(path)} {'enabled' if on else 'disabled'}"
+                          f' at real time {seen} ns', flush=True)
+            self._enabled = enabled
 
     def summary(self):
         """What happened, for the caller (JSON-serialisable)."""

@@ -43,8 +43,9 @@ the driver's next heartbeat fails and the driver goes to its safe state and
 stops (trip ``guard_lost``).
 
 The guard asks for ``SCHED_FIFO`` (``--priority``, default 60) and locked
-memory, and once the driver beats puts its threads at ``--driver-priority``
-(default 50); where that is not permitted they run as they are, and the
+memory, and once the driver beats puts its sampling thread (the lock's
+holder) at ``--driver-priority`` (default 50) and its other threads one
+below; where that is not permitted they run as they are, and the
 guard's lines say what they got.  ``guard --verify COMMAND...`` only checks
 that the channels read disabled (waiting ``--wait`` s), writes the safe
 state if not, and exits 0 or 7.  Exit 1: an error inside the guard (safe
@@ -214,25 +215,34 @@ def guard_realtime(priority):
     return got + f', memory not locked ({os.strerror(ctypes.get_errno())})'
 
 
-def driver_realtime(pid, priority):
-    """SCHED_FIFO ``priority`` for every thread of process ``pid`` (0: none);
-    returns what it got, in words.  Called once the driver beats: its
-    start-up (a second of imports) at real-time priority would starve the
-    machine, and the kernel's real-time throttling would then stall the
-    sampling loop for tens of ms."""
+def driver_realtime(pid, priority, loop_tid=None):
+    """SCHED_FIFO ``priority`` for the sampling thread ``loop_tid`` of process
+    ``pid`` and one below it for every other thread (0: none); returns what
+    it got, in words.  The loop must be the driver's highest: threads of one
+    FIFO priority never preempt each other, and the driver's start-up work
+    (Python, DDS discovery) would then hold the loop's core for tens of ms.
+    The other threads stay real-time because they take Python's lock (GIL)
+    too: preempted by ordinary load while holding it, they would stall the
+    loop.  Called once the driver beats: its start-up (a second of imports)
+    at real-time priority would starve the machine, and the kernel's
+    real-time throttling would then stall the sampling loop for tens of ms."""
     if not priority:
         return 'driver left as it is (--driver-priority 0)'
+    others = max(priority - 1, 1)
     done = 0
     try:
-        for tid in os.listdir(f'/proc/{pid}/task'):
+        for tid in map(int, os.listdir(f'/proc/{pid}/task')):
             try:
-                os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+                os.sched_setscheduler(tid, os.SCHED_FIFO,
+                                      os.sched_param(priority if tid == loop_tid else others))
                 done += 1
             except ProcessLookupError:   # a thread that has just ended
                 pass
     except OSError as err:
         return f'driver at SCHED_OTHER (SCHED_FIFO refused: {err.strerror})'
-    return f'{done} driver threads at SCHED_FIFO {priority}'
+    rest = done - bool(loop_tid)
+    return (f"sampling thread {loop_tid or 'unknown'} at SCHED_FIFO {priority}, {rest} other "
+            f"thread{'s' * (rest != 1)} at {others}")
 
 
 class _Run:
@@ -282,7 +292,7 @@ class _Run:
         threading.stack_size(1 << 18)   # locked memory: no 8 MiB stack
         threading.Thread(target=self._await_death, daemon=True).start()
         self.log(f'guard: {self.node} beats; '
-                 f'{driver_realtime(self.proc.pid, self.driver_priority)}')
+                 f'{driver_realtime(self.proc.pid, self.driver_priority, self.lock.owner())}')
 
     def kill(self, timeout=5.0):
         """SIGKILL the driver's process group; wait (at most ``timeout``) for it."""
@@ -427,7 +437,8 @@ def main(argv=None):
                     help='s a stopping driver has to exit before it is killed (default 5)')
     ap.add_argument('--priority', type=_priority, default=60, help='SCHED_FIFO of the guard')
     ap.add_argument('--driver-priority', type=_priority, default=50,
-                    help='SCHED_FIFO of the driver')
+                    help='SCHED_FIFO of the driver\'s sampling thread; its other threads '
+                         'one below (0: leave the driver as it is)')
     ap.add_argument('--node', default='driver_node', help='node name of the driver\'s parameters')
     ap.add_argument('--verify', action='store_true',
                     help='only check that the channels read disabled (safe state if not)')

@@ -18,6 +18,10 @@ import os
 __all__ = ['RobustLock']
 
 _SIZE = 64   # bytes: more than a pthread_mutex_t on any glibc ABI
+# The first word of a robust mutex is its futex: the kernel's robust-futex ABI
+# (Documentation/locking/robust-futex-ABI) keeps the owner's thread id in its
+# low 30 bits, which is how the kernel finds the locks of a dying thread.
+_FUTEX_TID_MASK = 0x3FFFFFFF
 _PROCESS_SHARED, _ROBUST = 1, 1
 _libc = ctypes.CDLL(None, use_errno=True)   # CDLL calls release the GIL while they wait
 
@@ -47,6 +51,11 @@ class RobustLock:
         _check(_libc.pthread_mutexattr_setrobust(attr, _ROBUST), 'setrobust')
         _check(_libc.pthread_mutex_init(lock._mutex, attr), 'pthread_mutex_init')
         return lock
+
+    def owner(self):
+        """Thread id (as in ``/proc/PID/task``) of the holder, or None when free."""
+        tid = int.from_bytes(self._map[:4], 'little') & _FUTEX_TID_MASK
+        return tid or None
 
     def acquire(self):
         """Block until the calling thread holds the mutex; True when its
