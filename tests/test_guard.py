@@ -160,6 +160,18 @@ def test_monitor_trips_on_a_stall_only_between_first_beat_and_end():
     assert m.due(6.013) == 'stop_timeout'
 
 
+def test_a_pause_of_the_guard_itself_is_not_counted_as_a_stall():
+    """A virtual machine pauses every CPU at once: the guard waking 9 ms late
+    must not blame the driver, which was paused too."""
+    m = Monitor(stall_limit=0.011, stop_timeout=5.0)
+    m.beat(1.0)
+    m.woke(1.0105, expected=1.0005)           # a wait of 0.5 ms took 10.5 ms
+    assert m.due(1.0115) is None and m.deadline() == pytest.approx(1.021)
+    m.woke(1.0212, expected=1.021)            # on time (0.2 ms late): counted
+    assert m.due(1.0212) == 'heartbeat_stalled'
+    assert (m.pauses, m.longest_pause) == (1, pytest.approx(0.010))
+
+
 def test_monitor_gives_a_stopping_driver_stop_timeout_to_exit():
     m = Monitor(stall_limit=0.011, stop_timeout=5.0)
     m.beat(0.0)

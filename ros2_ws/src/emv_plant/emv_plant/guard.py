@@ -84,6 +84,9 @@ OUTPUTS = ('root', 'pwm_chip', 'pwm_channel_l', 'pwm_channel_u', 'pwm_period', '
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 READ_EVERY = 1.0e-3   # s: the heartbeat pipe is read at most this often (wake-ups)
 STALL_MARGIN = 5.0e-3  # s beyond 3 sample periods: the default stall limit
+# s the guard may oversleep a wait before the excess counts as its own pause
+# (normal wake-up latency at SCHED_FIFO 60: tens of us)
+FREEZE = 1.0e-3
 
 
 # -- the driver's outputs ----------------------------------------------------------
@@ -145,7 +148,8 @@ class Monitor:
 
     The stall limit holds from the first heartbeat until the heartbeat
     ends; a stop request or the end of the heartbeat gives the driver
-    ``stop_timeout`` to exit.
+    ``stop_timeout`` to exit.  Time the guard itself was paused is not
+    counted against the driver (:meth:`woke`).
     """
 
     def __init__(self, stall_limit, stop_timeout):
@@ -153,9 +157,23 @@ class Monitor:
         self.last_beat = None
         self.ended = False
         self.stop_by = math.inf
+        #: the guard's own pauses: how many, and the longest (s)
+        self.pauses, self.longest_pause = 0, 0.0
 
     def beat(self, now):
         self.last_beat = now
+
+    def woke(self, now, expected):
+        """The guard woke at ``now`` from a wait meant to end at ``expected``.
+        Oversleeping by more than :data:`FREEZE` means the machine paused the
+        guard (a virtual machine's hypervisor pauses every CPU at once, for up
+        to 9 ms measured here): the driver was paused too, or could not be
+        watched, so the stall clock does not run for that time."""
+        late = now - expected
+        if late > FREEZE and self.last_beat is not None and not self.ended:
+            self.last_beat += late
+            self.pauses += 1
+            self.longest_pause = max(self.longest_pause, late)
 
     def stop(self, now):
         self.stop_by = min(self.stop_by, now + self.stop_timeout)
@@ -322,6 +340,7 @@ class _Run:
             timeout = None if until == math.inf else max(0.0, (until - now) * 1e3)
             events = dict((full if listen else quiet).poll(timeout))
             now = time.monotonic()
+            m.woke(now, until)
             if self.pidfd in events:
                 self.write_safe(now)
                 return None, now
@@ -371,7 +390,10 @@ class _Run:
             state = f'{self.safe.report(errors)} {self.written_in * 1e3:.2f} ms after the ' \
                     f'end was seen'
         head = 'guard:' if kind == 'clean' else f'GUARD TRIP {kind}:'
-        self.log(f'{head} {self.node} (pid {self.proc.pid}) {why}; {state}; exit {EXIT[kind]}')
+        paused = (f'; the guard itself was paused {m.pauses} times (longest '
+                  f'{m.longest_pause * 1e3:.1f} ms; not counted as stalls)' if m.pauses else '')
+        self.log(f'{head} {self.node} (pid {self.proc.pid}) {why}; {state}{paused}; '
+                 f'exit {EXIT[kind]}')
         return EXIT[kind]
 
 
