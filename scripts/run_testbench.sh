@@ -9,7 +9,8 @@ usage() {
   cat <<EOF
 usage: scripts/run_testbench.sh [options]
   --cycles N            valve cycles (events; default 40)
-  --controller NAME     lqr | posflux | clf | flatness | pi (default lqr)
+  --controller NAME     lqr | posflux | clf | flatness | pi (default lqr), a core installed
+                        as a plug-in, or package.module:Class (docs/writing_a_controller.md)
   --model NAME          hoffmann2003 | hoffmann2003_printed | peterson2006 | chung2007
                         (default hoffmann2003)
   --no-ilc              inner loop only, no learning

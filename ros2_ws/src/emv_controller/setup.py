@@ -20,7 +20,13 @@ setup(
     maintainer_email='dev@emv-bench.local',
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
-    entry_points={'console_scripts': [
+    entry_points={'emv_controller.cores': [   # emv_controller.interface.GROUP
+        'clf = emv_controller.clf:SontagController',
+        'flatness = emv_controller.flatness:FlatnessController',
+        'lqr = emv_controller.lqr_observer:LQRObserverController',
+        'pi = emv_controller.pi_current:PICurrentController',
+        'posflux = emv_controller.posflux:PositionFluxController',
+    ], 'console_scripts': [
         'compare_controllers = emv_controller.comparison:main',
         'controller_node = emv_controller.controller_node:main',
         'open_loop_node = emv_controller.open_loop_node:main',

@@ -97,7 +97,8 @@ def hold_voltage(model, margin=1.5):
 
 
 class EventController:
-    """Interface of an inner-loop controller core (opening direction).
+    """Base of an inner-loop controller core (opening direction): the
+    bookkeeping of :class:`emv_controller.interface.ControllerCore`.
 
     Subclasses design themselves in ``__init__`` from the model's parameters
     (never from constants copied for one model) and implement :meth:`start`
@@ -108,6 +109,11 @@ class EventController:
     name = ''
     #: paper and section the design comes from
     reference = ''
+    #: takes ``estimator=NAME`` (one of emv_controller.estimators) instead of
+    #: its paper's own observer
+    takes_estimator = False
+    #: takes ``compiled=True`` (compiled kernels, emv_controller.kernels)
+    has_kernels = False
 
     def __init__(self, model, sample_time, supply_voltage):
         self.model = model

@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from emv_controller.closed_loop import simulate_event
-from emv_controller.registry import CONTROLLERS, make_controller
+from emv_controller.registry import builtins, make_controller
 from emv_plant.models import MODELS, make_model
 
 __all__ = ['compare', 'main']
@@ -20,7 +20,7 @@ __all__ = ['compare', 'main']
 def compare(controllers=None, models=None, sample_time=1e-4, samples=150, held=False):
     """Rows ``(controller, model, direction, v_c, travel, peak_v, energy, note)``."""
     rows = []
-    for cname in controllers or sorted(CONTROLLERS):
+    for cname in controllers or builtins():
         for mname in models or sorted(MODELS):
             model = make_model(mname)
             try:

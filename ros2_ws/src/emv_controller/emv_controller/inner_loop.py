@@ -13,7 +13,7 @@ import time
 from collections import Counter
 
 from emv_controller.estimators import ESTIMATORS
-from emv_controller.registry import (AUTO, COMPILED, CONTROLLERS, ESTIMATING, OWN_OBSERVER,
+from emv_controller.registry import (AUTO, OWN_OBSERVER, available, find_core,
                                      make_controller)
 from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import MEASUREMENT, FieldError
@@ -23,14 +23,16 @@ from emv_plant.parameters import Spec, finite, one_of
 __all__ = ['InnerLoop', 'PARAMETERS', 'Rejected', 'event_name']
 
 PARAMETERS = (
-    Spec('controller', 'lqr', ' | '.join(sorted(CONTROLLERS)), one_of(*CONTROLLERS),
-         'inner-loop controller (paper)'),
+    Spec('controller', 'lqr', ' | '.join(sorted(available())) + ' | package.module:Class',
+         lambda x: isinstance(x, str) and find_core(x) is not None,   # its error names it
+         'inner-loop controller core: a registered name (emv_controller.interface) or a class'),
     Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'actuator model the controller designs itself for'),
     Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
          one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
          f"state estimate of the inner loop: {OWN_OBSERVER} = the controller's paper's own "
-         f"observer; ekf / kalman fuse position, currents and flux ({', '.join(ESTIMATING)}); "
+         f"observer; ekf / kalman fuse position, currents and flux (cores that take an "
+         f"estimator: lqr); "
          f"{AUTO} = ekf where the controller takes it, its own observer elsewhere"),
     Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
          'sample period (must match the plant)'),
@@ -85,7 +87,7 @@ class InnerLoop:
         self.params = dict(p, supply_voltage=supply)
         self.log = log
         t0 = time.monotonic()
-        self.compiled = p['compiled'] and p['controller'] in COMPILED
+        self.compiled = p['compiled'] and getattr(find_core(p['controller']), 'has_kernels', False)
         try:
             core = make_controller(p['controller'], model, p['sample_time'], supply,
                                    p['estimator'], **({'compiled': True} if self.compiled else {}))
@@ -164,15 +166,17 @@ class InnerLoop:
     def step(self, m):
         """Voltages ``(u_l, u_u)`` for checked measurement ``m``, and the record of
         an event that ended with it (or None).  A failing core gives 0 V on both
-        coils (counted as ``controller_error``): never NaN to hardware."""
+        coils and hands the event to the recovery (counted as
+        ``controller_error``, logged naming the core): never NaN to hardware."""
         n = int(m[MEASUREMENT.i_n])
         self._start_pending(n)
-        try:
-            return self.runner.step(n, *m[1:])
-        except FloatingPointError as err:
-            self.log('error', f'controller failed at sample {n}: {err}; coils off')
+        out = self.runner.step(n, *m[1:])
+        err = self.runner.take_core_error()
+        if err is not None:
             self.rejected['controller_error'] += 1
-            return (0.0, 0.0), None
+            self.log('error', f"controller '{self.params['controller']}' failed at sample {n}: "
+                     f'{type(err).__name__}: {err}; coils off, the recovery catches the armature')
+        return out
 
     def _start_pending(self, n):
         if self.runner.busy:

@@ -113,6 +113,7 @@ class LQRObserverController(EventController):
     """
 
     name = 'lqr'
+    takes_estimator = has_kernels = True
     reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,

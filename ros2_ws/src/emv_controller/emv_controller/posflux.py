@@ -151,6 +151,7 @@ class PositionFluxController(EventController):
     """
 
     name = 'posflux'
+    has_kernels = True
     reference = ('Peterson, Stefanopoulou, Freudenberg (seed 002), Sec. II, V; event scheme '
                  'of Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV, V')
 

@@ -1,47 +1,87 @@
-"""Controller cores by the name the controller node's ``controller`` parameter uses."""
+"""Controller cores by the name the ``controller`` parameter uses: the entry
+points of :data:`emv_controller.interface.GROUP` (the built-ins' included),
+or ``package.module:Class`` for a class that is not installed."""
 
-from emv_controller.clf import SontagController
-from emv_controller.flatness import FlatnessController
-from emv_controller.lqr_observer import LQRObserverController
-from emv_controller.pi_current import PICurrentController
-from emv_controller.posflux import PositionFluxController
+import importlib
+from functools import lru_cache
+from importlib.metadata import entry_points
 
-__all__ = ['AUTO', 'COMPILED', 'CONTROLLERS', 'ESTIMATING', 'OWN_OBSERVER', 'make_controller']
+from emv_controller.interface import GROUP, check_core
 
-#: name -> EventController subclass
-CONTROLLERS = {cls.name: cls for cls in (LQRObserverController, PositionFluxController,
-                                          SontagController, FlatnessController,
-                                          PICurrentController)}
+__all__ = ['AUTO', 'BUILTIN', 'OWN_OBSERVER', 'available', 'builtins', 'find_core', 'is_core',
+           'make_controller']
 
-
-#: controllers that take an ``estimator`` (one of emv_controller.estimators)
-#: instead of their paper's own observer
-ESTIMATING = ('lqr',)
 #: the value of a controller's ``estimator`` option that keeps its paper's observer
 OWN_OBSERVER = 'luenberger'
 #: the ``estimator`` option that picks ``ekf`` where a controller takes one, its
 #: own observer elsewhere
 AUTO = 'auto'
+#: the package of the built-in cores
+BUILTIN = 'emv_controller'
 
 
-#: controllers with compiled kernels (``compiled=True``: emv_controller.kernels)
-COMPILED = ('lqr', 'posflux')
+@lru_cache(maxsize=1)
+def available():
+    """``{name: 'module:Class'}`` of every registered core, built-ins included."""
+    return {ep.name: ep.value for ep in entry_points(group=GROUP)}
+
+
+def builtins():
+    """Names of the built-in cores, sorted."""
+    return sorted(n for n, v in available().items() if v.startswith(BUILTIN + '.'))
+
+
+def _unknown(name):
+    return ValueError(f"unknown controller '{name}'; available: {', '.join(sorted(available()))} "
+                      f"(or package.module:Class)")
+
+
+@lru_cache(maxsize=None)
+def find_core(name):
+    """The core class registered as ``name``, or named by ``name`` =
+    ``package.module:Class``; ``ValueError`` naming it when it cannot be
+    found, loaded, or lacks the interface."""
+    target = name if ':' in name else available().get(name)
+    if target is None:
+        raise _unknown(name)
+    module, _, attr = target.partition(':')
+    origin = f"'{name}'" if target == name else f"'{name}' ({target})"
+    try:
+        cls = getattr(importlib.import_module(module), attr)
+    except Exception as err:   # a plug-in's import may raise anything: name it
+        raise ValueError(f'controller {origin} cannot be loaded: '
+                         f'{type(err).__name__}: {err}') from err
+    return check_core(cls, origin)
+
+
+def is_core(name):
+    """True when ``name`` names a loadable core (for parameter checks)."""
+    try:
+        find_core(name)
+    except ValueError:
+        return False
+    return True
 
 
 def make_controller(name, model, sample_time, supply_voltage, estimator=OWN_OBSERVER,
                     **options):
     """Design the controller ``name`` for ``model`` at start-up, with its own
-    observer or the ``estimator`` named (see :data:`ESTIMATING`, :data:`AUTO`)."""
-    try:
-        cls = CONTROLLERS[name]
-    except KeyError:
-        raise ValueError(f"unknown controller '{name}'; allowed: "
-                         f"{', '.join(sorted(CONTROLLERS))}") from None
+    observer or the ``estimator`` named (cores with ``takes_estimator``;
+    :data:`AUTO` picks ``ekf`` there).  A plug-in's design error is a
+    ``ValueError`` naming it."""
+    cls = find_core(name)
+    takes = getattr(cls, 'takes_estimator', False)
     if estimator == AUTO:
-        estimator = 'ekf' if name in ESTIMATING else OWN_OBSERVER
+        estimator = 'ekf' if takes else OWN_OBSERVER
     if estimator != OWN_OBSERVER:
-        if name not in ESTIMATING:
-            raise ValueError(f"controller '{name}' runs its paper's own observer only; "
-                             f"estimator:={estimator} needs one of {', '.join(ESTIMATING)}")
+        if not takes:
+            raise ValueError(f"controller '{name}' runs its own observer only; "
+                             f"estimator:={estimator} needs one that takes an estimator")
         options['estimator'] = estimator
-    return cls(model, sample_time, supply_voltage, **options)
+    try:
+        return cls(model, sample_time, supply_voltage, **options)
+    except Exception as err:   # a plug-in's design may raise anything: name it
+        if isinstance(err, ValueError) and cls.__module__.split('.')[0] == BUILTIN:
+            raise   # the built-ins' own messages name them
+        raise ValueError(f"controller '{name}' failed in its design: "
+                         f'{type(err).__name__}: {err}') from err

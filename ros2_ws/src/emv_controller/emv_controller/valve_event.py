@@ -83,6 +83,8 @@ class ValveEventRunner:
         self.last_event = initial_seat
         self._runner = None
         self._landed_at = None
+        #: the exception of a failed core, until :meth:`take_core_error`
+        self.core_error = None
 
     @property
     def busy(self):
@@ -148,8 +150,13 @@ class ValveEventRunner:
         if rec.recover_index >= 0:
             return self._recover(k, n, t, y, i_l, i_u, phi_l, phi_u)
         self.recovery.observe(y)
-        u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
         core = self.core
+        try:
+            u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
+            if not (math.isfinite(u_l) and math.isfinite(u_u)):
+                raise FloatingPointError(f'non-finite voltages ({u_l}, {u_u})')
+        except Exception as err:   # a core may raise anything (a plug-in's included)
+            return self._core_failed(err, k, n, t, y, i_l, i_u, phi_l, phi_u)
         sig = core.signals
         mirror = -rec.event   # +1 for opening, -1 for closing
         row = [k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u, float(PHASES.index(core.phase))]
@@ -167,6 +174,24 @@ class ValveEventRunner:
             else:      # left where it is; the seat as the sensor says
                 return (u_l, u_u), self._finish(False, seat_of(y, core.model.y_seat))
         return (u_l, u_u), None
+
+    def _core_failed(self, err, k, n, t, y, i_l, i_u, phi_l, phi_u):
+        """The core failed at sample ``k``: both coils off this sample, the
+        recovery catches the armature from the next (or, without recovery, the
+        event ends as a miss).  The error waits in :attr:`core_error`."""
+        self.core_error = err
+        rec = self.record
+        rec.rows.append([k, n, t, y, i_l, i_u, phi_l, phi_u, 0.0, 0.0,
+                         float(PHASES.index('recover')), math.nan, math.nan, math.nan, math.nan])
+        if self.recovery_samples:
+            rec.recover_index = k + 1
+            return (0.0, 0.0), None
+        return (0.0, 0.0), self._finish(False, seat_of(y, self.core.model.y_seat))
+
+    def take_core_error(self):
+        """The exception of the core's last failure (once), or None."""
+        err, self.core_error = self.core_error, None
+        return err
 
     def _recover(self, k, n, t, y, i_l, i_u, phi_l, phi_u):
         """One sample of catching a missed armature (phase ``recover``)."""
