@@ -1,7 +1,8 @@
 """Controller cores from outside this repository (emv_controller.interface,
 emv_controller.registry): the built-ins are registered cores, a name or an
-import path finds one, the template package goes from a copy to a run
-through the nodes, and a broken core is named and leaves the graph safe."""
+import path finds one, the template package goes from a copy to a scorecard
+and a run through the nodes, a broken core is named and leaves the graph
+safe, and the scorecard writes docs/controllers.md's comparison tables."""
 
 import json
 import os
@@ -12,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from emv_bringup import scorecard
 from emv_controller.inner_loop import InnerLoop, PARAMETERS
 from emv_controller.interface import ControllerCore, LearnableCore
 from emv_controller.registry import builtins, find_core, make_controller
@@ -115,15 +117,23 @@ def test_a_core_returning_nan_gets_coils_off_and_the_recovery_takes_over(broken)
 
 
 @pytest.mark.slow
-def test_the_template_goes_from_a_copy_to_a_run_through_the_nodes(tmp_path, ros_domain):
-    """The three commands of docs/writing_a_controller.md, the package
-    installed into a folder of its own (removed with tmp_path)."""
+def test_the_template_goes_from_a_copy_to_a_scorecard_and_a_run(tmp_path, ros_domain):
+    """The commands of docs/writing_a_controller.md, the package installed
+    into a folder of its own (removed with tmp_path)."""
     copy, site = tmp_path / 'my_controller', tmp_path / 'site'
     subprocess.run(['cp', '-r', str(TEMPLATE), str(copy)], check=True)
     subprocess.run([sys.executable, '-m', 'pip', 'install', '-q', '--no-deps',
                     '--no-build-isolation', '--target', str(site), str(copy)], check=True,
                    capture_output=True)
     env = dict(os.environ, PYTHONPATH=f"{site}:{os.environ.get('PYTHONPATH', '')}")
+    card = subprocess.run([sys.executable, '-m', 'emv_bringup.scorecard', '--controller', 'pd',
+                           '--models', 'hoffmann2003', '--cycles', '4', '--out',
+                           str(tmp_path / 'card')], env=env, capture_output=True, text=True)
+    assert card.returncode == 0, card.stdout + card.stderr
+    data = json.loads((tmp_path / 'card' / 'scorecard.json').read_text())
+    assert [r[:3] for r in data['held']] == [['pd', 'hoffmann2003', 'open']]
+    assert {r['scenario'] for r in data['runs']} == set(scorecard.RUNS)
+    assert all(r['events'] == 4 for r in data['runs'])
     own = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
                           str(copy / 'tests')], env=env, capture_output=True, text=True,
                          cwd=tmp_path)
@@ -139,6 +149,21 @@ def test_the_template_goes_from_a_copy_to_a_run_through_the_nodes(tmp_path, ros_
     events = [c['event'] for c in summary['cycles']]
     assert [c['cycle'] for c in summary['cycles']] == list(range(6))
     assert events.count('open') == 3 and events.count('close') == 3
+
+
+def test_the_scorecard_writes_the_comparison_tables_of_docs_controllers(tmp_path, capsys):
+    assert scorecard.main(['--controller', 'builtins', '--scenarios', 'release,held']) == 0
+    out = capsys.readouterr().out
+    doc = (ROOT / 'docs' / 'controllers.md').read_text()
+    tables = [part.split('\n\n', 1)[1] for part in out.strip().split('## ')[1:]]
+    assert len(tables) == 2
+    for table in tables:
+        assert table.strip() in doc
+
+
+def test_the_scorecard_names_an_unknown_core_in_one_line(capsys):
+    assert scorecard.main(['--controller', 'lqrr']) == 2
+    assert capsys.readouterr().err.startswith("scorecard: unknown controller 'lqrr'; available:")
 
 
 @pytest.mark.slow

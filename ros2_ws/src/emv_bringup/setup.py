@@ -28,5 +28,6 @@ setup(
         'bag_recover = emv_bringup.recover:main',
         'recorder_node = emv_bringup.recorder_node:main',
         'replay = emv_bringup.replay:main',
+        'scorecard = emv_bringup.scorecard:main',
     ]},
 )

@@ -27,7 +27,6 @@ setup(
         'pi = emv_controller.pi_current:PICurrentController',
         'posflux = emv_controller.posflux:PositionFluxController',
     ], 'console_scripts': [
-        'compare_controllers = emv_controller.comparison:main',
         'controller_node = emv_controller.controller_node:main',
         'open_loop_node = emv_controller.open_loop_node:main',
         'realtime_loop = emv_controller.realtime_node:main',

@@ -1,20 +1,18 @@
-"""``compare_controllers``: every controller x model x direction, one event each.
+"""Every controller x model x direction, one event each (the scorecard's
+``release`` and ``held`` tables, :mod:`emv_bringup.scorecard`).
 
 Runs :func:`emv_controller.closed_loop.simulate_event` (no ROS, no noise, no
-gas force, no learning: the inner loop as designed) and prints a Markdown
-table of impact velocity, travel time, peak voltage and coil energy; from
-a release at zero flux as in the papers, or with ``--held`` from a seat
-held at the holding flux, as every event on the bench starts.
+gas force, no learning: the inner loop as designed): impact velocity,
+travel time, peak voltage and coil energy, from a release at zero flux as
+in the papers, or from a seat held at the holding flux, as every event on
+the bench starts.
 """
-
-import argparse
-import sys
 
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import builtins, make_controller
 from emv_plant.models import MODELS, make_model
 
-__all__ = ['compare', 'main']
+__all__ = ['compare', 'markdown']
 
 
 def compare(controllers=None, models=None, sample_time=1e-4, samples=150, held=False):
@@ -55,21 +53,3 @@ def markdown(rows):
                    f"{'-' if e is None else f'{e:.3f}'} | {note} |")
     return '\n'.join(out)
 
-
-def main(argv=None):
-    """Entry point of the ``compare_controllers`` executable."""
-    ap = argparse.ArgumentParser(prog='compare_controllers', description=__doc__)
-    ap.add_argument('--controllers', help='comma-separated (default all)')
-    ap.add_argument('--models', help='comma-separated (default all)')
-    ap.add_argument('--held', action='store_true',
-                    help='start from a held seat instead of a release at zero flux')
-    ap.add_argument('--samples', type=int, default=150, help='samples per event (default 150)')
-    a = ap.parse_args(argv)
-    rows = compare(a.controllers and a.controllers.split(','), a.models and a.models.split(','),
-                   samples=a.samples, held=a.held)
-    print(markdown(rows))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())
