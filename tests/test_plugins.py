@@ -134,6 +134,7 @@ def test_the_template_goes_from_a_copy_to_a_scorecard_and_a_run(tmp_path, ros_do
     assert [r[:3] for r in data['held']] == [['pd', 'hoffmann2003', 'open']]
     assert {r['scenario'] for r in data['runs']} == set(scorecard.RUNS)
     assert all(r['events'] == 4 for r in data['runs'])
+    assert (tmp_path / 'card' / 'scorecard.png').stat().st_size > 0
     own = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider',
                           str(copy / 'tests')], env=env, capture_output=True, text=True,
                          cwd=tmp_path)

@@ -1,6 +1,6 @@
 """Figures of a run (matplotlib, Agg): the learning curve (seed 000 Figs. 10,
 11, 17), selected cycles (Figs. 9, 12, 15, 16) and the impact-velocity
-histogram (seed 001 Figs. 11, 12)."""
+histogram (seed 001 Figs. 11, 12); the scorecard's landings."""
 
 import math
 from pathlib import Path
@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from emv_plant.contract import EVENT_RECORD  # noqa: E402
 
-__all__ = ['plot_all', 'plot_cycles', 'plot_histogram', 'plot_learning_curve']
+__all__ = ['plot_all', 'plot_cycles', 'plot_histogram', 'plot_learning_curve', 'plot_scorecard']
 
 S = EVENT_RECORD.samples
 
@@ -71,6 +71,33 @@ def plot_histogram(summary, path):
     ax.axvline(0.1, color='k', ls='--', lw=0.8)
     ax.set_xlabel('|impact velocity| (m/s)')
     ax.set_ylabel('cycles')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_scorecard(rows, soft, path):
+    """The scorecard's runs (emv_bringup.scorecard): every landing's |v_c|
+    per scenario, a panel per model, a colour per controller (log scale, a
+    line at ``soft``)."""
+    models = sorted({m for _, m, _, _ in rows})
+    scenarios = list(dict.fromkeys(s for _, _, s, _ in rows))
+    controllers = sorted({c for c, _, _, _ in rows})
+    fig, axes = plt.subplots(1, len(models), figsize=(4.5 * len(models), 4), squeeze=False,
+                             sharey=True)
+    for ax, model in zip(axes[0], models):
+        for j, ctrl in enumerate(controllers):
+            for c, m, s, f in rows:
+                if (c, m) == (ctrl, model) and f['speeds']:
+                    x = scenarios.index(s) + (j - (len(controllers) - 1) / 2) * 0.12
+                    ax.plot([x] * len(f['speeds']), f['speeds'], 'o', ms=3, alpha=0.6,
+                            color=f'C{j}', label=ctrl if s == scenarios[0] else None)
+        ax.axhline(soft, color='k', ls='--', lw=0.8)
+        ax.set_xticks(range(len(scenarios)), scenarios)
+        ax.set_yscale('log')
+        ax.set_title(model)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel('|impact velocity| (m/s)')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -15,8 +15,8 @@ can design itself for:
   x1.2, damping x2, coil resistance x1.1, seed 000's experimental finding and
   a warm coil; the core still designs on the nominal model).
 
-Prints Markdown tables; ``--out DIR`` also writes ``scorecard.md`` and
-``scorecard.json``.
+Prints Markdown tables; ``--out DIR`` also writes ``scorecard.md``,
+``scorecard.json`` and ``scorecard.png`` (every landing's |v_c| per scenario).
 """
 
 import argparse
@@ -25,6 +25,7 @@ import statistics
 import sys
 from pathlib import Path
 
+from emv_bringup.plots import plot_scorecard
 from emv_bringup.run import RunConfig, run
 from emv_controller.comparison import compare, markdown
 from emv_controller.registry import builtins, find_core, make_controller
@@ -50,15 +51,21 @@ RUNS = {
 
 
 def score(cycles):
-    """Figures of one run's per-cycle metrics: events, soft, misses, median
-    |v_c| and travel (None where nothing landed)."""
+    """Figures of one run's per-cycle metrics: events, soft landings, misses,
+    median and max |v_c|, median travel, max peak voltage, median coil
+    energy (None where nothing landed), and every landing's |v_c|."""
     hits = [c for c in cycles if c['landed'] and c['contact_velocity'] is not None]
     speeds = [abs(c['contact_velocity']) for c in hits]
     travels = [c['travel_time'] for c in hits if c['travel_time'] is not None]
+
+    def median(xs):
+        return statistics.median(xs) if xs else None
     return {'events': len(cycles), 'soft': sum(v < SOFT for v in speeds),
             'misses': sum(not c['landed'] for c in cycles),
-            'median_speed': statistics.median(speeds) if speeds else None,
-            'median_travel': statistics.median(travels) if travels else None}
+            'median_speed': median(speeds), 'max_speed': max(speeds, default=None),
+            'median_travel': median(travels),
+            'peak_voltage': max((c['peak_voltage'] for c in cycles), default=None),
+            'median_energy': median([c['coil_energy'] for c in cycles]), 'speeds': speeds}
 
 
 def designable(controller, models):
@@ -89,12 +96,16 @@ def run_scenarios(controller, model, cycles, ilc, scenarios=tuple(RUNS), progres
 
 def runs_markdown(rows):
     """``[(controller, model, scenario, score), ...]`` as a Markdown table."""
-    out = ['| controller | model | scenario | events | soft (< 0.1 m/s) | misses | '
-           'median abs(v_c) (m/s) | median travel (ms) |', '|' + ' --- |' * 8]
+    def fmt(x, spec, scale=1.0):
+        return '-' if x is None else f'{x * scale:{spec}}'
+    out = ['| controller | model | scenario | events | soft (< 0.1 m/s) | misses | abs(v_c) '
+           'median / max (m/s) | travel median (ms) | peak (V) | coil energy median (J) |',
+           '|' + ' --- |' * 10]
     for c, m, s, f in rows:
-        v, t = f['median_speed'], f['median_travel']
         out.append(f"| {c} | {m} | {s} | {f['events']} | {f['soft']} | {f['misses']} | "
-                   f"{'-' if v is None else f'{v:.4f}'} | {'-' if t is None else f'{t * 1e3:.3f}'} |")
+                   f"{fmt(f['median_speed'], '.4f')} / {fmt(f['max_speed'], '.4f')} | "
+                   f"{fmt(f['median_travel'], '.3f', 1e3)} | {fmt(f['peak_voltage'], '.1f')} | "
+                   f"{fmt(f['median_energy'], '.3f')} |")
     return '\n'.join(out)
 
 
@@ -134,12 +145,12 @@ def main(argv=None):
             data[name] = rows
     runs = [s for s in scenarios if s in RUNS]
     if runs:
-        rows = [(c, m, s, f) for c in controllers for m in models if design[c][m] is None
+        run_rows = [(c, m, s, f) for c in controllers for m in models if design[c][m] is None
                 for s, f in run_scenarios(c, m, a.cycles, a.ilc, runs,
                                           lambda line: print(line, file=sys.stderr)).items()]
         sections.append(f"## runs ({a.cycles} cycles, {'ILC' if a.ilc else 'no learning'})"
-                        f'\n\n{runs_markdown(rows)}')
-        data['runs'] = [dict(controller=c, model=m, scenario=s, **f) for c, m, s, f in rows]
+                        f'\n\n{runs_markdown(run_rows)}')
+        data['runs'] = [dict(controller=c, model=m, scenario=s, **f) for c, m, s, f in run_rows]
     text = '\n\n'.join(sections)
     print(text)
     if a.out:
@@ -147,6 +158,8 @@ def main(argv=None):
         out.mkdir(parents=True, exist_ok=True)
         (out / 'scorecard.md').write_text(text + '\n')
         (out / 'scorecard.json').write_text(json.dumps(data, indent=1) + '\n')
+        if runs:
+            plot_scorecard(run_rows, SOFT, out / 'scorecard.png')
     return 0
 
 
