@@ -29,5 +29,6 @@ setup(
         'recorder_node = emv_bringup.recorder_node:main',
         'replay = emv_bringup.replay:main',
         'scorecard = emv_bringup.scorecard:main',
+        'study = emv_bringup.study:main',
     ]},
 )
