@@ -13,15 +13,25 @@ a participant an earlier test of this run left behind.  Two things give that:
   ends (FastDDS: 20 s): a supervisor test then counted a stale controller
   and resynchronised (the known flake of test_supervisor_node).  The
   claim is given back when the test ends and rests 30 s before reuse.
+
+Ctrl-C reaches the children.  A suite started in the background of a
+non-interactive shell (``cmd &``) inherits SIGINT ignored, and so would
+every process a test starts: ``run_testbench.sh`` cannot trap an ignored
+signal (bash), so the tests of its Ctrl-C handling saw a run end with 0
+or 1 instead of 130.  A Python handler here makes the children start with
+SIGINT at its default.
 """
 
 import os
+import signal
 
 import pytest
 
 from emv_plant import domains
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture

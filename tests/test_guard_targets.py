@@ -6,6 +6,12 @@ within 3 sample periods + 10 ms; no channel is enabled after any end of
 ``run_testbench.sh --driver`` (the guarded realtime_loop): Ctrl-C, SIGTERM, a driver
 crash, a guard crash.
 
+A start whose sampling loop the machine stalls before the test's own fault
+(the guard trips ``heartbeat_stalled`` on a healthy driver: this 2-vCPU
+virtual machine pauses a CPU for up to 9 ms under load) is counted, printed
+and started again, at most :data:`MACHINE_STALLS` times per test: the
+targets are the latencies after the fault.
+
 Latency = the instant the fake device saw both channels disabled (its
 line per change, real-time clock, taken after it read the files: an upper
 bound by its poll period, 0.3 ms; it runs at SCHED_FIFO as physics never
@@ -46,6 +52,7 @@ PHASES = {'hold': ((0.0, 1.9), (0, 528), '0', (1, 0.2)),        # posflux holds 
           'feedback': ((-60.0, 30.0), (16667, 8333), '1', (0, -0.5))}   # H-bridge reversed
 KILLS = 20
 STOPS = 5
+MACHINE_STALLS = 3   # pre-fault stall trips a test tolerates (and prints)
 FAKE_PRIORITY = 55   # SCHED_FIFO of the fake: above the driver (50), below the guard (60)
 
 
@@ -172,7 +179,8 @@ def energize(root, commands, phase, timeout=60.0):
         pub = node.create_publisher(Float64MultiArray, VOLTAGE_COMMAND.topic, EMV_QOS)
         end = time.monotonic() + timeout
         while not applied():
-            assert proc.poll() is None, proc.communicate()[0]
+            if proc.poll() is not None:
+                return stalled(proc)
             if time.monotonic() > end:
                 proc.send_signal(signal.SIGINT)
                 raise AssertionError(f'{phase}: outputs {outputs(root)}, not {duty}, {line} '
@@ -182,6 +190,32 @@ def energize(root, commands, phase, timeout=60.0):
     finally:
         node.destroy_node()
     return proc
+
+
+_STALLS = []   # this test's pre-fault stall trips
+
+
+@pytest.fixture(autouse=True)
+def _stall_count():
+    _STALLS.clear()
+
+
+def stalled(proc):
+    """None after a guard that tripped ``heartbeat_stalled`` (counted, at most
+    :data:`MACHINE_STALLS` per test); any other end fails the test."""
+    out = proc.communicate()[0]
+    assert proc.returncode == EXIT['heartbeat_stalled'], out
+    _STALLS.append(out.strip().splitlines()[-1])
+    print(f'machine stall before the fault ({len(_STALLS)}): {_STALLS[-1]}')
+    assert len(_STALLS) <= MACHINE_STALLS, '\n'.join(_STALLS)
+    return None
+
+
+def signal_driver(pid, sig):
+    try:
+        os.kill(pid, sig)
+    except ProcessLookupError:   # the guard tripped and killed it just before
+        pass
 
 
 def driver_pid(guard):
@@ -198,9 +232,12 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
     cal = load_calibration(CAL)
     rng = random.Random(18)
     latencies, decays = [], []
-    for k in range(KILLS):
+    k = 0
+    while k < KILLS:
         phase = list(PHASES)[k % len(PHASES)]
         proc = energize(fake.root, commands, phase)
+        if proc is None:
+            continue
         coil, current = PHASES[phase][3]
         end = time.monotonic() + 10   # the fake lags the outputs when the machine is loaded
         while currents(fake.root, cal)[coil] / current < 1.0 and time.monotonic() < end:
@@ -210,7 +247,10 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
         assert before[coil] / current >= 1.0, (phase, before)
         pid = driver_pid(proc)
         t_kill = time.time_ns()
-        os.kill(pid, signal.SIGKILL)
+        signal_driver(pid, signal.SIGKILL)
+        if proc.wait(timeout=30) == EXIT['heartbeat_stalled']:   # tripped just before the kill
+            stalled(proc)
+            continue
         out = proc.communicate(timeout=30)[0]
         assert proc.returncode == EXIT['driver_killed'], out
         assert 'GUARD TRIP driver_killed' in out and 'SIGKILL' in out, out
@@ -223,6 +263,7 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
               f'currents {before[0]:+.3f} / {before[1]:+.3f} A at the kill, peak '
               f'{peak[0]:+.3f} / {peak[1]:+.3f} A, {trace[-1][1]:+.3f} / {trace[-1][2]:+.3f} A '
               f'{trace[-1][0]:.2f} s later')
+        k += 1
     p50, p99 = percentile(latencies, 0.5), percentile(latencies, 0.99)
     print(f'{KILLS} kills: latency p50 {p50 * 1e3:.2f} ms, p99 {p99 * 1e3:.2f} ms, max '
           f'{max(latencies) * 1e3:.2f} ms; load '
@@ -235,18 +276,24 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
 def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, commands):
     limit = 3 * T + 0.010
     detections = []
-    for k in range(STOPS):
+    while len(detections) < STOPS:
         proc = energize(fake.root, commands, 'hold')
+        if proc is None:
+            continue
         time.sleep(0.05)
+        if proc.poll() is not None:
+            stalled(proc)
+            continue
         pid = driver_pid(proc)
         t_stop = time.time_ns()
-        os.kill(pid, signal.SIGSTOP)
+        signal_driver(pid, signal.SIGSTOP)
         out = proc.communicate(timeout=30)[0]
         assert proc.returncode == EXIT['heartbeat_stalled'], out
         assert 'GUARD TRIP heartbeat_stalled' in out, out
         assert outputs(fake.root) == ((None, None), '0')
         detections.append((fake.disabled_after(t_stop) - t_stop) * 1e-9)
-        print(f'stop {k}: safe state {detections[-1] * 1e3:.2f} ms after SIGSTOP')
+        print(f'stop {len(detections) - 1}: safe state {detections[-1] * 1e3:.2f} ms after '
+              'SIGSTOP')
     print(f'{STOPS} stops: detection max {max(detections) * 1e3:.2f} ms (limit '
           f'{(3 * T + STALL_MARGIN) * 1e3:.1f} ms, target {limit * 1e3:.1f} ms); load '
           f'{os.getloadavg()}')
