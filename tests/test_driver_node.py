@@ -300,7 +300,11 @@ def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_c
     for header, rows in client.records:
         event, seat = int(header[h.i_event]), int(header[h.i_seat])
         assert seat in (-1, 1)
-        true = next(todo)['v'] if seat == event else None
+        # the record's seat is the sensors' (the recovery holds an armature it
+        # finds near a seat): one the device never saw arrive has no truth,
+        # and then the sensors' figure must be unknown
+        arrival = next(todo, None) if seat == event else None
+        true = None if arrival is None else arrival['v']
         impact = measured_impact(header, rows, 4.0e-3, sample_time=0.002)
         if impact and impact[0][1] is not None:
             assert true is not None
