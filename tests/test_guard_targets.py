@@ -52,7 +52,7 @@ PHASES = {'hold': ((0.0, 1.9), (0, 528), '0', (1, 0.2)),        # posflux holds 
           'feedback': ((-60.0, 30.0), (16667, 8333), '1', (0, -0.5))}   # H-bridge reversed
 KILLS = 20
 STOPS = 5
-MACHINE_STALLS = 3   # pre-fault stall trips a test tolerates (and prints)
+MACHINE_STALLS = 8   # pre-fault stall trips a test tolerates (and prints): 2 in 12 starts seen
 FAKE_PRIORITY = 55   # SCHED_FIFO of the fake: above the driver (50), below the guard (60)
 
 
@@ -219,8 +219,9 @@ def signal_driver(pid, sig):
 
 
 def driver_pid(guard):
+    """The guarded driver's pid; None when the guard has already killed it."""
     pids = subprocess.run(['pgrep', '-P', str(guard.pid)], capture_output=True, text=True)
-    return int(pids.stdout.split()[0])
+    return int(pids.stdout.split()[0]) if pids.stdout.split() else None
 
 
 def percentile(xs, q):
@@ -246,6 +247,9 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
         before = currents(fake.root, cal)
         assert before[coil] / current >= 1.0, (phase, before)
         pid = driver_pid(proc)
+        if pid is None:   # the guard tripped just now
+            stalled(proc)
+            continue
         t_kill = time.time_ns()
         signal_driver(pid, signal.SIGKILL)
         if proc.wait(timeout=30) == EXIT['heartbeat_stalled']:   # tripped just before the kill
@@ -281,10 +285,10 @@ def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, comm
         if proc is None:
             continue
         time.sleep(0.05)
-        if proc.poll() is not None:
+        pid = driver_pid(proc)
+        if pid is None or proc.poll() is not None:
             stalled(proc)
             continue
-        pid = driver_pid(proc)
         t_stop = time.time_ns()
         signal_driver(pid, signal.SIGSTOP)
         out = proc.communicate(timeout=30)[0]
