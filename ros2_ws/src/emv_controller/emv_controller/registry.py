@@ -8,7 +8,7 @@ from importlib.metadata import entry_points
 
 from emv_controller.interface import GROUP, check_core
 
-__all__ = ['AUTO', 'BUILTIN', 'OWN_OBSERVER', 'available', 'builtins', 'find_core', 'is_core',
+__all__ = ['AUTO', 'BUILTIN', 'OWN_OBSERVER', 'available', 'builtins', 'find_core',
            'make_controller']
 
 #: the value of a controller's ``estimator`` option that keeps its paper's observer
@@ -52,15 +52,6 @@ def find_core(name):
         raise ValueError(f'controller {origin} cannot be loaded: '
                          f'{type(err).__name__}: {err}') from err
     return check_core(cls, origin)
-
-
-def is_core(name):
-    """True when ``name`` names a loadable core (for parameter checks)."""
-    try:
-        find_core(name)
-    except ValueError:
-        return False
-    return True
 
 
 def make_controller(name, model, sample_time, supply_voltage, estimator=OWN_OBSERVER,
