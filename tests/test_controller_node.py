@@ -7,8 +7,10 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from emv_controller.controller_node import ControllerNode
+from emv_controller.inner_loop import InnerLoop, PARAMETERS, Rejected
 from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_plant.parameters import check_specs
 from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
 
@@ -151,3 +153,22 @@ def test_every_controller_lands_through_the_nodes(ros_context, controller, model
     seats = [seat for _, _, seat in lis.contacts]
     assert -1.0 in seats and 1.0 in seats                        # opening and closing
     assert max(abs(v) for _, v, _ in lis.contacts) < 3.0
+
+
+def test_after_a_plant_restart_a_release_numbered_for_the_old_plant_is_refused():
+    """A restarted plant starts unheld, so its first event releases at sample 0.
+    A command sent before the supervisor saw the restart counts the old plant's
+    samples: taken, it had the new plant held at the hold voltage up to that
+    sample while the armature fell (the fault drill's plant_restart)."""
+    loop = InnerLoop(check_specs(PARAMETERS, {'model': 'hoffmann2003'}), lambda *a: None)
+    y_seat = loop.runner.core.model.y_seat
+    loop.resync(y_seat)                     # our start
+    loop.valve_command(0, -1, 800)
+    loop.resync(y_seat)                     # sample 0 again: the plant restarted
+    assert loop.pending is None and loop.plant_restarts == 1
+    with pytest.raises(Rejected, match='numbered for the plant before its restart'):
+        loop.valve_command(1, -1, 859)
+    assert loop.rejected['stale_valve_command'] == 1 and loop.pending is None
+    loop.valve_command(2, -1, 0)
+    loop.step((0.0, 0.0, y_seat, 0.0, 0.0, 0.0, 0.0))
+    assert loop.runner.busy                 # released at the new plant's sample 0

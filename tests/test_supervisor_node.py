@@ -4,6 +4,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -24,8 +25,14 @@ T = 1e-4
 class StubController(Node):
     """Answers each valve command with a 40-sample event (truth, contact, record).
 
-    With ``late`` > 0 it subscribes and says it is ready only that many seconds
-    after it started publishing (a controller still designing)."""
+    Between events it re-publishes the truth of the sample it waits at, as a
+    lock-step plant does.  With ``late`` > 0 it subscribes and says it is ready
+    only that many seconds after it started publishing (a controller still
+    designing).  ``misbehave``: cycle -> 'silent' (no record), 'twice',
+    'bad_shape', or 'restart' (no record; the plant is dead for
+    ``RESTART_GAP`` s, then a new one waits at sample 0, valve closed)."""
+
+    RESTART_GAP = 0.8
 
     def __init__(self, context, misbehave=None, late=0.0):
         super().__init__('stub_controller', context=context)
@@ -34,13 +41,20 @@ class StubController(Node):
         self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
         self.contact = self.create_publisher(Float64MultiArray, PLANT_CONTACT.topic, EMV_QOS)
         self.truth = self.create_publisher(Float64MultiArray, PLANT_TRUTH.topic, EMV_QOS)
-        # like a lock-step plant waiting for its first command: sample 0 again and again
-        self.create_timer(0.05, lambda: self.commands or self.truth.publish(
-            PLANT_TRUTH.pack((0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0))))
+        self.waits_at = (0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0)   # sample 0, closed
+        self.dead_until = None
+        self.create_timer(0.05, self._republish)
         if late:
             self._later = self.create_timer(late, self._subscribe)
         else:
             self._subscribe()
+
+    def _republish(self):
+        if self.dead_until is not None:
+            if time.monotonic() < self.dead_until:
+                return
+            self.dead_until, self.waits_at = None, (0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0)
+        self.truth.publish(PLANT_TRUTH.pack(self.waits_at))
 
     def _subscribe(self):
         if getattr(self, '_later', None) is not None:
@@ -59,13 +73,16 @@ class StubController(Node):
         cycle, event, n0 = VALVE_COMMAND.unpack(msg)
         self.commands.append((cycle, event, n0))
         how = self.misbehave.get(int(cycle))
-        if how == 'silent':
+        if how == 'restart':
+            self.dead_until = time.monotonic() + self.RESTART_GAP
+        if how in ('silent', 'restart') or self.dead_until is not None:
             return
         rows = []
         for k in range(40):
             n = n0 + k
             seat = -event if k < 2 else (0.0 if k < 35 else event)
-            self.truth.publish(PLANT_TRUTH.pack((n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat)))
+            self.waits_at = (n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat)
+            self.truth.publish(PLANT_TRUTH.pack(self.waits_at))
             y = -event * 4e-3 * math.cos(math.pi * k / 35) if k < 35 else event * 4e-3
             rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
                          y + 1e-5 if k > 30 else math.nan, math.nan))
@@ -133,6 +150,25 @@ def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
     reasons = [s[2] for s in sup.sup.skipped]
     assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
     assert sup.rejected['unexpected_record'] == 1
+
+
+def test_a_plant_that_restarts_after_the_record_timeout_gets_its_release_at_sample_0(
+        ros_context):
+    """The plant dies with cycle 1 in flight and comes back only after the
+    record timeout fired.  The supervisor once sent cycle 2 at once, numbered
+    after the dead plant's last sample (79 + dwell); the controller then held
+    the new, unheld plant until that sample and released a fallen armature
+    (the fault drill's plant_restart, 1 run in 5).  A restarted plant's first
+    event releases at its sample 0."""
+    sup, stub, ex = run(ros_context, {'misbehave': {1: 'restart'}}, cycles=4, dwell=0.002,
+                        record_timeout=0.5)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [c[2] for c in stub.commands[:2]] == [0.0, 39 + 20]
+    # the new plant waits closed at sample 0: cycle 2 opens it from there
+    assert stub.commands[2] == (2.0, -1.0, 0.0)
+    assert [r['cycle'] for r in sup.sup.results] == [0, 2, 3]
+    assert [s[2] for s in sup.sup.skipped] == ['timeout']
+    assert sup.resyncs['plant_restarted'] == 1
 
 
 def test_gas_force_scenario_steps_the_plant_parameter(ros_context):

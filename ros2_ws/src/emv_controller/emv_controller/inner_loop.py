@@ -107,6 +107,7 @@ class InnerLoop:
         self.synced = False       # seat taken from the first measured position
         #: (cycle, event, n_start) of a commanded event not yet started
         self.pending = None
+        self._new_plant = False   # restarted, its first event not yet started
         self._auto_left = p['auto_cycles']
         self._auto_at = 0   # the first event releases at t = 0 (the papers' idealisation)
 
@@ -154,6 +155,7 @@ class InnerLoop:
             # one for sample 0 is the new plant's first event
             if self.pending is not None and self.pending[2] > 0:
                 self.pending = None
+            self._new_plant = True
             self.plant_restarts += 1
             self.log('error', 'the plant restarted (sample 0 again): '
                      f"{'event aborted, ' if record else ''}seat {self.runner.seat:+d} "
@@ -191,6 +193,7 @@ class InnerLoop:
             if n > n_start:
                 self.rejected['late_valve_command'] += 1
                 self.log('warning', f'valve command for sample {n_start} started at {n}')
+            self._new_plant = False
             try:
                 self.runner.command(cycle, event, n)
             except WrongState as err:
@@ -220,6 +223,12 @@ class InnerLoop:
             self.reject('wrong_state', f'valve command {event} for cycle {cycle} while '
                         f"{'in an event' if self.runner.busy else 'holding'}"
                         f' (seat {self.runner.seat})')
+        if self._new_plant and n_start > 0:
+            # a restarted plant starts unheld: its first event releases at sample 0,
+            # a later one is numbered for the old plant (sent before the restart
+            # was seen); answering with the hold voltage till then drops the armature
+            self.reject('stale_valve_command', f'valve command for cycle {cycle:.0f} at '
+                        f'sample {n_start:.0f}: numbered for the plant before its restart')
         if self.pending is not None and self.pending[0] != int(cycle):
             # the supervisor moved on (it skipped that cycle: the plant restarted
             # before the release, its command is for the old plant's samples)

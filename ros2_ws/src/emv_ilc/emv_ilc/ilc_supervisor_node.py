@@ -280,8 +280,8 @@ class SupervisorNode(Node):
         """Plant or controller restarted: skip the awaited cycle, discover the graph
         again, re-apply the gas force, time the next release afresh."""
         self.resyncs[reason.replace(' ', '_')] += 1
-        self.get_logger().error(f'{reason}: cycle {self.sup.cycle} skipped, '
-                                'resynchronising')
+        lost = f'cycle {self.sup.waiting[0]} skipped' if self.sup.waiting else 'no cycle lost'
+        self.get_logger().error(f'{reason}: {lost}, resynchronising')
         if reason.startswith('controller'):
             instance, gids = self._serving
             self._retired_instances.add(instance)
@@ -291,6 +291,25 @@ class SupervisorNode(Node):
         self._sent_at = None
         self._started = False
         self._gas_applied = None
+        self._cycle_done()
+
+    def _timed_out(self):
+        """No record within ``record_timeout``: skip the cycle.  The plant may
+        have died with it and be starting again, so with per-sample seats the
+        next release waits for a sample that comes after the timeout (a lock-step
+        plant re-publishes the one it waits at; a restarted one's sample 0 makes
+        this a plant restart) instead of numbering from the old plant's last.
+        From the records alone nothing tells: release at once (sample 0, which a
+        restarted plant's first event needs)."""
+        sup = self.sup
+        self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
+        if self.params['plant_truth'] or self.params['measurement_seats']:
+            sup.resync('timeout', self._truth_n)
+            self.truth.clear()
+            self._started = False
+        else:
+            sup.resync('timeout', None)
+        self._sent_at = None
         self._cycle_done()
 
     # -- schedule ---------------------------------------------------------------
@@ -322,11 +341,7 @@ class SupervisorNode(Node):
             if self.count_publishers(EVENT_RECORD.topic) == 0:
                 return self._resync('controller lost')
             if self._sent_at and time.monotonic() - self._sent_at > self.params['record_timeout']:
-                self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
-                sup.resync('timeout', self._truth_n if self._truth_n is not None
-                           else sup.last_n or 0)
-                self._sent_at = None
-                self._cycle_done()
+                self._timed_out()
             return
         if sup.done or self._gas_future is not None:
             return
