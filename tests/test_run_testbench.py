@@ -15,6 +15,7 @@ import pytest
 from emv_bringup.analysis import load
 from emv_bringup.compare import main as compare_main
 from emv_bringup.replay import offline_ilc
+from emv_bringup.startup_check import check
 from emv_plant.contract import EMV_QOS, PLANT_CONTACT, PLANT_TRUTH
 
 pytestmark = pytest.mark.slow
@@ -110,3 +111,14 @@ def test_sigint_midway_leaves_a_readable_bag(tmp_path, ros_domain):
     assert run.counts['/emv/plant_truth'] > 100
     assert len(run.records) >= 3
     assert json.loads((out / 'summary.json').read_text())['cycles']
+
+
+def test_the_startup_check_finds_a_lost_first_event_and_a_second_numbering():
+    """The issue's failing run (pi on chung2007): cycle 0 lost to a timeout,
+    the supervisor's numbering ahead of the controller's, two openings in a row."""
+    ok = [{'cycle': k, 'event': ('open', 'close')[k % 2]} for k in range(6)]
+    assert check({'cycles': ok}, 6) == []
+    lost = [{'cycle': k, 'event': e} for k, e in
+            zip(range(1, 6), ('close', 'open', 'open', 'close', 'open'))]
+    problems = check({'cycles': lost}, 6)
+    assert len(problems) == 3 and problems[0] == 'cycles [1, 2, 3, 4, 5], not 0..5'
