@@ -21,23 +21,23 @@ emv_bringup (``config/<model>.yaml``) overridden by the configuration's
 options, checked by each node's specs.
 """
 
+import logging
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
 
-from emv_controller.registry import make_controller
-from emv_controller.valve_event import ValveEventRunner
+from emv_controller.inner_loop import InnerLoop
 from emv_ilc.metrics import event_metrics, leave_time
 from emv_ilc.supervisor import Supervisor
-from emv_plant.models import make_model
 from emv_plant.parameters import check, check_specs
 from emv_plant.plant import Plant
 
 __all__ = ['RunConfig', 'node_parameters', 'run']
 
 _CONFIG = Path(__file__).resolve().parent / 'config'
+_log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -106,12 +106,10 @@ def run(config, on_cycle=None):
     p = node_parameters(config)
     pp, pc, ps = p['plant_node'], p['controller_node'], p['ilc_supervisor']
     plant = Plant(pp)
-    supply = pc['supply_voltage'] or plant.model.default_supply
-    # the controller designs on the nominal model, never on the plant's instance
-    core = make_controller(pc['controller'], make_model(pc['model']), pc['sample_time'], supply,
-                           pc['estimator'])
-    runner = ValveEventRunner(core, _seat(pc['initial_state']), pc['max_event_samples'],
-                              pc['post_landing_samples'])
+    # the controller node's own design (on the nominal model, never the plant's
+    # instance; compiled kernels where the core has them and `compiled` is on)
+    runner = InnerLoop(pc, lambda level, text: _log.log(getattr(logging, level.upper()),
+                                                        text)).runner
     learners = {}
     if ps['ilc']:
         from emv_ilc.learners import make_learners

@@ -7,6 +7,7 @@ impact comes from the position sensor (:func:`measured_impact`) and the
 leaving instant from the measured seat.
 """
 
+import bisect
 import math
 
 from emv_controller.base import LANDED_GAP
@@ -25,14 +26,13 @@ def leave_time(truth, origin, t_from):
     """Last plant time at or after ``t_from`` at which the armature still sat on
     ``origin`` (+1 / -1) before it was first seen in flight.
 
-    ``truth`` is a sequence of ``(t, seat)`` pairs in time order; None if the
-    armature was never seen leaving.  Resolution: one sample (the armature left
-    within the sample that follows).
+    ``truth`` is a list of ``(t, seat)`` pairs in time order (searched from
+    ``t_from`` by bisection: a run's whole truth is passed every cycle); None if
+    the armature was never seen leaving.  Resolution: one sample (the armature
+    left within the sample that follows).
     """
     last_seated = None
-    for t, seat in truth:
-        if t < t_from - 1e-12:
-            continue
+    for t, seat in truth[bisect.bisect_left(truth, t_from - 1e-12, key=lambda r: r[0]):]:
         if seat == origin:
             last_seated = t
         elif seat == 0 and last_seated is not None:
