@@ -22,8 +22,8 @@ def runs_per_minute(configs, workers):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    ap.add_argument('--runs', type=int, default=8)
-    ap.add_argument('--cycles', type=int, default=20)
+    ap.add_argument('--runs', type=int, default=16)
+    ap.add_argument('--cycles', type=int, default=200)
     a = ap.parse_args()
     configs = grid(['lqr'], ['hoffmann2003'], ['best'], cycles=a.cycles,
                    scales={'mass': [0.8 + 0.4 * k / max(a.runs - 1, 1) for k in range(a.runs)]})

@@ -29,6 +29,12 @@ def test_the_grid_is_every_combination_with_a_key_per_configuration():
     assert {c['damping_scale'] for c in configs} == {1.0}
     with pytest.raises(ValueError, match="unknown scale.*friction"):
         grid(['lqr'], ['hoffmann2003'], scales={'friction': [2.0]})
+    # NAME@SETTING pairs a controller with one setting (clf has no ILC design)
+    paired = grid(['lqr', 'clf@none'], ['hoffmann2003'], ['best', 'paper'])
+    assert [(c['controller'], c['ilc_settings']) for c in paired] == [
+        ('lqr', 'best'), ('lqr', 'paper'), ('clf', 'none')]
+    with pytest.raises(ValueError, match="unknown ILC setting.*bset"):
+        grid(['lqr@bset'], ['hoffmann2003'])
 
 
 def cycle(c, v, landed=True):

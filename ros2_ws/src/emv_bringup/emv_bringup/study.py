@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 from emv_bringup.run import RunConfig, run
+from emv_ilc.learners import SETTINGS
 
 __all__ = ['SCALES', 'SOFT', 'execute', 'figures', 'grid', 'key', 'load', 'main', 'run_study',
            'write_outputs']
@@ -47,18 +48,25 @@ _FIGURES = ('median_speed', 'soft_share', 'misses', 'recoveries', 'median_travel
 def grid(controllers, models, ilc_settings=('best',), cycles=200, ramps=(0.0,), signs=(1.0,),
          noise=False, seeds=1, scales=None):
     """Every combination, as run configurations.  ``ilc_settings`` may hold
-    ``'none'`` (no learning); ``scales`` maps a name of :data:`SCALES` to its
-    values; seeds 0 .. ``seeds`` - 1 (they matter with noise)."""
+    ``'none'`` (no learning); a controller given as ``NAME@SETTING`` runs with
+    that setting only (``clf@none`` beside ``lqr``); ``scales`` maps a name of
+    :data:`SCALES` to its values; seeds 0 .. ``seeds`` - 1 (they matter with
+    noise)."""
     scales = scales or {}
+    pairs = [tuple(c.split('@', 1)) if '@' in c else (c, s)
+             for c in controllers for s in ([None] if '@' in c else ilc_settings)]
+    wrong = sorted({s for _, s in pairs} - set(SETTINGS) - {'none'})
+    if wrong:
+        raise ValueError(f"unknown ILC setting(s) {', '.join(wrong)}; allowed: "
+                         f"{', '.join(SETTINGS)}, none")
     unknown = set(scales) - set(SCALES)
     if unknown:
         raise ValueError(f"unknown scale(s) {', '.join(sorted(unknown))}; allowed: "
                          f"{', '.join(SCALES)}")
     names = sorted(scales)
     out = []
-    for c, m, s, ramp, sign, seed, *values in itertools.product(
-            controllers, models, ilc_settings, ramps, signs, range(seeds),
-            *(scales[n] for n in names)):
+    for (c, s), m, ramp, sign, seed, *values in itertools.product(
+            pairs, models, ramps, signs, range(seeds), *(scales[n] for n in names)):
         cfg = {'controller': c, 'model': m, 'ilc_settings': s, 'cycles': int(cycles),
                'gas_force_step': float(ramp), 'gas_force_sign': float(sign),
                'noise': bool(noise), 'seed': int(seed)}
@@ -219,7 +227,8 @@ def _list(text):
 def main(argv=None):
     """Entry point of the ``study`` executable (``scripts/sweep.sh``)."""
     ap = argparse.ArgumentParser(prog='sweep', description=__doc__.split('\n')[0])
-    ap.add_argument('--controllers', type=_list, default=['lqr'], help='comma-separated')
+    ap.add_argument('--controllers', type=_list, default=['lqr'],
+                    help='comma-separated; NAME@SETTING runs that ILC setting only')
     ap.add_argument('--models', type=_list, default=['hoffmann2003'], help='comma-separated')
     ap.add_argument('--ilc-settings', type=_list, default=['best'],
                     help="comma-separated: best, paper, svd, none (no learning)")
