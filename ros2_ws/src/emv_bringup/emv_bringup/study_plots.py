@@ -77,17 +77,21 @@ def plot_robustness(runs, scales, path):
 
 def plot_learning_curves(runs, path):
     """|v_c| per learning iteration and direction: median and 10-90 % band
-    over the runs (seeds, scales) of each controller / ILC setting."""
+    over the runs (seeds, scales) of each controller / ILC setting that have
+    that iteration (a run whose misses repeat one direction has fewer of the
+    other) and landed in it."""
     labels = sorted({_label(c) for c, _ in runs})
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
-    for ax, event in zip(axes, ('open', 'close')):
+    for ax, event, title in zip(axes, ('open', 'close'), ('openings', 'closings')):
         for k, label in enumerate(labels):
             curves = [[abs(x['contact_velocity']) if x['landed'] and
                        x['contact_velocity'] is not None else np.nan
                        for x in r['cycles'] if x['event'] == event]
                       for c, r in runs if _label(c) == label]
-            n = min(map(len, curves))
-            v = np.array([cv[:n] for cv in curves])
+            n = max(map(len, curves))
+            if not n:
+                continue
+            v = np.array([cv + [np.nan] * (n - len(cv)) for cv in curves])
             it = np.arange(1, n + 1)
             with np.errstate(all='ignore'):
                 lo, med, hi = (np.nanpercentile(v, q, axis=0) for q in (10, 50, 90))
@@ -95,7 +99,7 @@ def plot_learning_curves(runs, path):
             ax.fill_between(it, lo, hi, color=f'C{k}', alpha=0.25)
         ax.axhline(SOFT, color='k', ls='--', lw=0.8)
         ax.set_yscale('log')
-        ax.set_title(f'{event}ing')
+        ax.set_title(title)
         ax.set_xlabel('iteration')
     axes[0].set_ylabel('|impact velocity| (m/s)')
     axes[0].legend(fontsize=8)
