@@ -74,13 +74,14 @@ def test_no_controller_side_module_reads_the_plant_deviation():
 
 def test_the_run_designs_the_controller_on_the_nominal_model(monkeypatch):
     import emv_bringup.run as run_module
+    import emv_controller.inner_loop as inner_loop   # the run designs as the node does
     seen = []
-    real = run_module.make_controller
+    real = inner_loop.make_controller
 
-    def spy(name, model, *args):
+    def spy(name, model, *args, **options):
         seen.append(model)
-        return real(name, model, *args)
-    monkeypatch.setattr(run_module, 'make_controller', spy)
+        return real(name, model, *args, **options)
+    monkeypatch.setattr(inner_loop, 'make_controller', spy)
     run_module.run(run_module.RunConfig(cycles=1, ilc=False,
                                         plant={'mass_scale': 1.2, 'resistance_scale': 0.9}))
     nominal = make_model('hoffmann2003')
