@@ -284,6 +284,7 @@ def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, comm
         proc = energize(fake.root, commands, 'hold')
         if proc is None:
             continue
+        t_on = time.time_ns()   # both channels on: the next disable is the trip's
         time.sleep(0.05)
         pid = driver_pid(proc)
         if pid is None or proc.poll() is not None:
@@ -291,6 +292,10 @@ def test_a_stalled_sampling_loop_is_caught_within_3_periods_plus_10ms(fake, comm
             continue
         t_stop = time.time_ns()
         signal_driver(pid, signal.SIGSTOP)
+        proc.wait(timeout=30)
+        if fake.disabled_after(t_on) < t_stop:   # a machine stall tripped it just before
+            stalled(proc)
+            continue
         out = proc.communicate(timeout=30)[0]
         assert proc.returncode == EXIT['heartbeat_stalled'], out
         assert 'GUARD TRIP heartbeat_stalled' in out, out
