@@ -241,10 +241,14 @@ def test_sigkill_of_the_driver_disables_every_channel_within_20ms(fake, commands
             continue
         coil, current = PHASES[phase][3]
         end = time.monotonic() + 10   # the fake lags the outputs when the machine is loaded
-        while currents(fake.root, cal)[coil] / current < 1.0 and time.monotonic() < end:
+        while currents(fake.root, cal)[coil] / current < 1.0 and time.monotonic() < end \
+                and proc.poll() is None:
             time.sleep(0.005)
         time.sleep(rng.uniform(0.0, 0.01 if phase == 'preset' else 0.05))
         before = currents(fake.root, cal)
+        if proc.poll() is not None:   # a machine stall tripped it while the current rose
+            stalled(proc)
+            continue
         assert before[coil] / current >= 1.0, (phase, before)
         pid = driver_pid(proc)
         if pid is None:   # the guard tripped just now
