@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from emv_bringup import scorecard
+from emv_bringup.startup_check import CASES as BUILTINS   # each on a model of its paper
 from emv_controller.inner_loop import InnerLoop, PARAMETERS
 from emv_controller.interface import ControllerCore, LearnableCore
 from emv_controller.registry import builtins, find_core, make_controller
@@ -23,10 +24,6 @@ from emv_plant.parameters import check_specs
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'scripts' / 'run_testbench.sh'
 TEMPLATE = ROOT / 'docs' / 'examples' / 'emv_pd_controller'
-#: each built-in on a model of its paper; True: seed 000's learning runs on it
-BUILTINS = {'lqr': ('hoffmann2003', True), 'posflux': ('peterson2006', True),
-            'clf': ('peterson2006', False), 'flatness': ('chung2007', False),
-            'pi': ('chung2007', False)}
 BROKEN = textwrap.dedent("""
     from emv_controller.base import EventController
 

@@ -209,6 +209,12 @@ class SupervisorNode(Node):
             os.fsync(f.fileno())
         os.replace(tmp, path)
 
+    @property
+    def _per_sample(self):
+        """The seat is followed in every plant sample (truth or measurement),
+        not only in the event records."""
+        return self.params['plant_truth'] or self.params['measurement_seats']
+
     def _reject(self, cause, text):
         self.rejected[cause] += 1
         self.get_logger().warning(f'rejected ({cause}, {self.rejected[cause]} so far): {text}',
@@ -259,7 +265,7 @@ class SupervisorNode(Node):
         self._records.append((time.monotonic(), header, rows))
 
     def _ingest(self, header, rows):
-        if not (self.params['plant_truth'] or self.params['measurement_seats']):
+        if not self._per_sample:
             for r in rows:          # the seats from the record's positions
                 self._on_sample(r[_S.i_n], r[_S.i_t], seat_of(r[_S.i_y], self._y_seat))
         contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
@@ -303,7 +309,7 @@ class SupervisorNode(Node):
         restarted plant's first event needs)."""
         sup = self.sup
         self.get_logger().error(f'no record for cycle {sup.waiting[0]}: skipped')
-        if self.params['plant_truth'] or self.params['measurement_seats']:
+        if self._per_sample:
             sup.resync('timeout', self._truth_n)
             self.truth.clear()
             self._started = False
@@ -375,7 +381,7 @@ class SupervisorNode(Node):
             MEASUREMENT.topic,)
         if any(self.count_publishers(topic) == 0 for topic in plant):
             return False
-        if not self.truth and (self.params['plant_truth'] or self.params['measurement_seats']):
+        if not self.truth and self._per_sample:
             return False     # matched, but the data path is up only once sample 0 arrived
         recorder = self.params['wait_for_recorder']
         if recorder and (self.ready.instance(recorder) is None or not all(
