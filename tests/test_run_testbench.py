@@ -99,8 +99,12 @@ def test_sigint_midway_leaves_a_readable_bag(tmp_path, ros_domain):
                          text=True, start_new_session=True)
     deadline = time.monotonic() + 240
     log = out / 'logs' / 'supervisor.log'
+    # two records past the three the bag must hold: a record whose first sending
+    # the recorder missed (its shared-memory queue full under load) is sent again
+    # when a later one shows the gap; the last one before the signal may be lost
+    # with its publisher (seen in a fresh-clone run: 2 records after '(3 of 400)')
     while time.monotonic() < deadline:
-        if log.exists() and '(3 of 400)' in log.read_text():
+        if log.exists() and '(5 of 400)' in log.read_text():
             break
         time.sleep(0.2)
     os.killpg(p.pid, signal.SIGINT)
