@@ -21,12 +21,16 @@ and seated (``window``) and in flight only, pooled over the seeds.  ``own`` is
 the controller's own observer (its ``y_hat``, ``v_hat`` signals).  Extra rows:
 no flux sensor, an unknown gas force, and a plant whose coil resistance is 5 %
 above the model's, with and without the augmented resistance state.  Then the
-per-update cost (correct + predict) beside the plant's step in the same run,
-and the numpy cost of the same EKF matrix operations (what filterpy's
-ExtendedKalmanFilter does per step).
+plants that differ from the design model (the scenarios of
+``emv_bringup.learning_cases.DEVIATIONS``; the warm-up as its end, the coil
+resistance 10 % up) beside the nominal plant, closed loop under noise, for
+``lqr`` on hoffmann2003 and ``posflux`` on peterson2006 (target: 20 um and
+0.03 m/s).  Then the per-update cost (correct + predict) beside the plant's
+step in the same run, and the numpy cost of the same EKF matrix operations
+(what filterpy's ExtendedKalmanFilter does per step).
 
 Run: ``scripts/with_env.sh python benchmarks/estimators.py [--seeds N]``
-(about two minutes).  Prints markdown.
+(about three minutes).  Prints markdown.
 """
 
 import argparse
@@ -36,9 +40,10 @@ import time
 
 import numpy as np
 
+from emv_bringup.learning_cases import DEVIATIONS
 from emv_controller.estimator_replay import add_noise, record_event, replay, score
 from emv_controller.estimators import make_estimator
-from emv_controller.registry import make_controller
+from emv_controller.registry import AUTO, OWN_OBSERVER, make_controller
 from emv_plant.models import make_model
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
@@ -55,16 +60,28 @@ MAIN = {'kalman': ('kalman', {}), 'ekf': ('ekf', {}), 'own': None}
 NO_FORCE = {'ekf': ('ekf', {}), 'ekf, no force state': ('ekf', {'augment': ()})}
 RESISTANCE = {'kalman': ('kalman', {}), 'ekf': ('ekf', {}),
               'ekf + resistance': ('ekf', {'augment': ('force', 'resistance')})}
-#: model name -> its coil resistance attribute
-RESISTANCE_ATTR = {'hoffmann2003': 'resistance', 'peterson2006': 'r', 'chung2007': 'r_c'}
+#: the plants that differ from the design: label -> model scale factors (the
+#: learning cases' plant parameters; the warm-up's drift as the resistance it ends at)
+PLANTS = {'nominal': {}}
+PLANTS.update({
+    name: {key[:-len('_scale')]: value for key, value in plant.items()} or {'resistance': 1.1}
+    for name, (_, plant) in DEVIATIONS.items()})
+DEVIATION_CASES = (('hoffmann2003', 'lqr'), ('peterson2006', 'posflux'))
+#: the controllers as the controller node builds them (estimator:=auto: lqr on
+#: the EKF, posflux on its own observer); 'in the loop': the estimate it landed with
+IN_LOOP = {'ekf': ('ekf', {}), 'ekf + resistance': RESISTANCE['ekf + resistance'],
+           'in the loop': None}
+TARGET_Y_DEVIATION, TARGET_V_DEVIATION = 20.0e-6, 0.03
 
 
-def trajectories(core, model, plant, seeds, flux, gas):
+def trajectories(core, model, plant, seeds, flux, gas, closed_loop_only=False):
     """``{label: [recording, ...]}`` of one case."""
-    exact = record_event(core, plant, samples=SAMPLES, settle=SETTLE, gas_force_peak=gas)
-    noisy = [add_noise(exact, Sensors(model, True, seed, flux=flux)) for seed in seeds]
     loop = [record_event(core, plant, samples=SAMPLES, settle=SETTLE, gas_force_peak=gas,
                          noise=True, seed=seed, flux=flux) for seed in seeds]
+    if closed_loop_only:
+        return {'closed loop': loop}
+    exact = record_event(core, plant, samples=SAMPLES, settle=SETTLE, gas_force_peak=gas)
+    noisy = [add_noise(exact, Sensors(model, True, seed, flux=flux)) for seed in seeds]
     return {'exact': [exact], 'nominal+noise': noisy, 'closed loop': loop}
 
 
@@ -86,17 +103,19 @@ def pooled(scores):
 
 
 def run_case(model_name, controller, seeds, estimators, flux='measured', gas=0.0,
-             resistance=1.0, costs=None):
-    """Rows of one case: one per trajectory and estimator."""
-    model, plant = make_model(model_name), make_model(model_name)
-    attr = RESISTANCE_ATTR[model_name]
-    setattr(plant, attr, getattr(plant, attr) * resistance)
-    core = make_controller(controller, model, T, model.default_supply)
+             scales=None, costs=None, closed_loop_only=False, estimator=OWN_OBSERVER):
+    """Rows of one case: one per trajectory and estimator; ``scales``: the
+    plant's scale factors (``ActuatorModel.scaled``), the design stays nominal;
+    ``estimator``: the one the controller runs on (make_controller's)."""
+    model = make_model(model_name)
+    plant = model.scaled(**(scales or {}))
+    core = make_controller(controller, model, T, model.default_supply, estimator=estimator)
     sensors = Sensors(model, flux=flux)
     built = {label: make_estimator(spec[0], model, T, sensors, **spec[1])
              for label, spec in estimators.items() if spec}
     rows = []
-    for trajectory, recordings in trajectories(core, model, plant, seeds, flux, gas).items():
+    for trajectory, recordings in trajectories(core, model, plant, seeds, flux, gas,
+                                               closed_loop_only).items():
         for label, spec in estimators.items():
             if spec is None:
                 if trajectory == 'nominal+noise':
@@ -113,16 +132,14 @@ def run_case(model_name, controller, seeds, estimators, flux='measured', gas=0.0
             landed = [rec.result.contact for rec in recordings]
             v_c = [abs(c.v) for c in landed if c is not None]
             rows.append({'model': model_name, 'controller': controller, 'flux': flux,
-                         'plant': _plant_label(resistance, gas), 'trajectory': trajectory,
+                         'plant': _plant_label(scales or {}, gas), 'trajectory': trajectory,
                          'estimator': label, 'impact': max(v_c) if v_c else math.nan,
                          'misses': landed.count(None), **pooled(scores)})
     return rows
 
 
-def _plant_label(resistance, gas):
-    parts = []
-    if resistance != 1.0:
-        parts.append(f'R x{resistance:g}')
+def _plant_label(scales, gas):
+    parts = [f'{name} x{value:g}' for name, value in scales.items()]
     if gas:
         parts.append(f'gas {gas:+g} N')
     return ', '.join(parts) or 'nominal'
@@ -171,13 +188,13 @@ def _f(x, scale=1.0, digits=2):
     return '-' if not math.isfinite(x) else f'{x * scale:.{digits}f}'
 
 
-def print_table(rows):
+def print_table(rows, target=(TARGET_Y, TARGET_V)):
     print('| model | controller | plant | flux | trajectory | estimator | y RMS window (um) '
           '| v RMS window (m/s) | y RMS flight (um) | v RMS flight (m/s) | samples window / '
           'flight | worst seed y (um) / v (m/s) | impact max (m/s), misses |')
     print('| --- ' * 13 + '|')
     for r in rows:
-        met = r['y'] <= TARGET_Y and r['v'] <= TARGET_V
+        met = r['y'] <= target[0] and r['v'] <= target[1]
         y, v = _f(r['y'], 1e6), _f(r['v'], 1.0, 4)
         if not met:
             y, v = f'**{y}**', f'**{v}**'
@@ -219,11 +236,20 @@ def main():
     for model, controller in CASES[1:3]:
         rows += run_case(model, controller, seeds, NO_FORCE, gas=20.0)
         for flux in ('measured', 'none'):
-            rows += run_case(model, controller, seeds, RESISTANCE, flux=flux, resistance=1.05)
+            rows += run_case(model, controller, seeds, RESISTANCE, flux=flux,
+                             scales={'resistance': 1.05})
+    deviations = [row for model, controller in DEVIATION_CASES for scales in PLANTS.values()
+                  for row in run_case(model, controller, seeds, IN_LOOP, scales=scales,
+                                      closed_loop_only=True, estimator=AUTO)]
     print(f'{args.seeds} seeds, opening events from a held seat, {T * 1e3:g} ms samples, '
           f'window {WINDOW * 1e3:g} mm of the lower seat; bold: misses the target '
           f'(y <= {TARGET_Y * 1e6:g} um, v <= {TARGET_V:g} m/s in the window)\n')
     print_table(rows)
+    print('\nPlants that differ from the design model (' + '; '.join(
+        f'{label}: {_plant_label(scales, 0.0)}' for label, scales in PLANTS.items()) +
+        f'), closed loop under noise; bold: misses y <= {TARGET_Y_DEVIATION * 1e6:g} um, '
+        f'v <= {TARGET_V_DEVIATION:g} m/s\n')
+    print_table(deviations, (TARGET_Y_DEVIATION, TARGET_V_DEVIATION))
     print_costs(costs, seeds)
     print(f'\n{time.perf_counter() - t0:.0f} s')
 

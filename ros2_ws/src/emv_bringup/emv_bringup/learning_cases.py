@@ -104,6 +104,12 @@ def _soft(r, v_max=0.1):
     return r['landed'] and r['contact_velocity'] is not None and abs(r['contact_velocity']) < v_max
 
 
+def _median(values):
+    """The median (upper, of an even count) of ``values``, NaN of none."""
+    vs = sorted(values)
+    return vs[len(vs) // 2] if vs else float('nan')
+
+
 def judge(case, results):
     """``(met, text)``: the issue's target for ``case`` against ``results``, each
     direction on its own."""
@@ -118,11 +124,12 @@ def judge(case, results):
         ok = len(soft) >= share * len(its) and not (no_miss and misses) and not unrecovered
         if v_all is not None:
             ok = ok and all(_soft(r, v_all) for r in _iterations(results, event, 20))
-        vs = sorted(abs(r['contact_velocity']) for r in its if r['contact_velocity'] is not None)
-        median = vs[len(vs) // 2] if vs else float('nan')
+        median = _median(abs(r['contact_velocity']) for r in its
+                         if r['contact_velocity'] is not None)
+        travel_ms = 1e3 * _median(r['travel_time'] for r in its if r['travel_time'] is not None)
         texts.append(f"{event} {len(soft)}/{len(its)} soft{' on time' if travel else ''}, "
-                     f'median abs V_c {median:.3f} m/s, {len(misses)} misses '
-                     f'({len(misses) - len(unrecovered)} recovered)')
+                     f'median abs V_c {median:.3f} m/s, travel {travel_ms:.2f} ms, '
+                     f'{len(misses)} misses ({len(misses) - len(unrecovered)} recovered)')
         met = met and ok
     return met, f"{'met' if met else 'not met'}: " + '; '.join(texts)
 
