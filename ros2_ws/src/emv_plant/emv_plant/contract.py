@@ -4,20 +4,22 @@ Every node imports its topics from here; no topic name or field index is
 written anywhere else.  Every ``/emv/*`` array is a
 ``std_msgs/msg/Float64MultiArray`` whose ``layout.dim[0].label`` is the
 comma-separated field list, so a bag is self-describing.
+
+Importable without ROS: the layouts, their field indices and ``unpack`` (of
+any object with a Float64MultiArray's ``data`` and ``layout.dim``, a bag
+reader's too) need no rclpy, so the ROS-free cores (metrics, learners,
+analysis) can use them.  ``rclpy`` and ``std_msgs`` are imported where a
+message or a QoS profile is built: in :meth:`Layout.message` and
+:meth:`SegmentedLayout.pack`, and on first access of :data:`EMV_QOS` and
+:data:`READY_QOS` (module ``__getattr__``, PEP 562).
 """
 
+import functools
 import math
-
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 __all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMERGENCY_STOP', 'EMV_QOS', 'EVENT_RECORD',
            'FEEDFORWARD', 'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH',
            'READY', 'READY_QOS', 'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
-
-#: QoS of every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
-EMV_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=1000, durability=DurabilityPolicy.VOLATILE)
 
 CLOCK = '/clock'
 #: every node's health, diagnostic_msgs/msg/DiagnosticArray (the ROS convention)
@@ -29,10 +31,26 @@ EMERGENCY_STOP = '/emv/emergency_stop'
 #: its endpoints exist: name = node name, message 'ready', hardware_id = the
 #: node's instance (new at every start), values = its design summary
 READY = '/emv/ready'
-#: latched: a node that starts later still gets every live node's last status (a
-#: publisher sends one; the depth is the reader's, which holds one per node)
-READY_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                       depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@functools.cache
+def _qos(name):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    if name == 'EMV_QOS':
+        # every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
+        return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                          depth=1000, durability=DurabilityPolicy.VOLATILE)
+    # READY_QOS, latched: a node that starts later still gets every live node's last
+    # status (a publisher sends one; the depth is the reader's, which holds one per node)
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def __getattr__(name):
+    """``EMV_QOS`` and ``READY_QOS``, built (and rclpy imported) on first access."""
+    if name in ('EMV_QOS', 'READY_QOS'):
+        return _qos(name)
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 class FieldError(ValueError):
@@ -56,6 +74,7 @@ class Layout:
 
     def message(self):
         """A new message with this layout and zeroed data (reuse it to publish)."""
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
         msg = Float64MultiArray()
         msg.layout.dim = [MultiArrayDimension(label=self.label, size=self.size,
                                               stride=self.size)]
@@ -114,6 +133,7 @@ class SegmentedLayout:
 
     def pack(self, header, *tables):
         """Message from the header values and one list of rows per further segment."""
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
         msg = Float64MultiArray()
         data = list(header)
         if len(data) != self.header.size:
