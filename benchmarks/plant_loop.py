@@ -208,13 +208,13 @@ def _pdeathsig():
     _PRCTL(1, signal.SIGINT)
 
 
-def _start(cmd, env, log):
+def start_process(cmd, env, log):
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=log,
                             stderr=subprocess.STDOUT,
                             preexec_fn=_pdeathsig if _PRCTL is not None else None)
 
 
-def _stop(proc, timeout=10.0):
+def stop_process(proc, timeout=10.0):
     """SIGINT, wait; escalate only if the process does not exit.  Returns its code."""
     if proc is None:
         return None
@@ -232,7 +232,7 @@ def _stop(proc, timeout=10.0):
     return proc.returncode
 
 
-def _read(log):
+def read_log(log):
     log.flush()
     log.seek(0)
     return log.read().decode(errors='replace')
@@ -249,7 +249,7 @@ def _plant_status(text):
     return None
 
 
-def _percentile(sorted_xs, q):
+def percentile(sorted_xs, q):
     if not sorted_xs:
         return math.nan
     i = min(len(sorted_xs) - 1, max(0, math.ceil(q / 100.0 * len(sorted_xs)) - 1))
@@ -277,7 +277,7 @@ def _machine_busy_s():
     return (user + nice + system + irq + softirq) / os.sysconf('SC_CLK_TCK')
 
 
-class _OtherLoad:
+class OtherLoad:
     """Share of the machine's CPU that processes other than ours used meanwhile."""
 
     def __init__(self, pids=()):
@@ -296,7 +296,7 @@ class _OtherLoad:
         return max(0.0, other / (wall * (os.cpu_count() or 1))) if wall > 0 else math.nan
 
 
-class _Probe:
+class Probe:
     """Short-lived subscriptions to /emv/plant_truth in this process."""
 
     def __init__(self, domain_id, procs):
@@ -378,7 +378,7 @@ def _lockstep_window(probe, procs, samples, warmup, probe_interval, period_sampl
     out = {}
     points = probe.collect(warmup, max(1.0, deadline - time.monotonic()))[:1]
     cpu0 = {name: _cpu_s(p.pid) for name, p in procs.items()}
-    other = _OtherLoad([p.pid for p in procs.values()])
+    other = OtherLoad([p.pid for p in procs.values()])
     # probes about every probe_interval s while the run has samples left
     # (the first gap is short, to estimate the rate)
     interval, rate = min(0.5, probe_interval), None
@@ -412,8 +412,8 @@ def _lockstep_window(probe, procs, samples, warmup, probe_interval, period_sampl
         out.update({
             'period_messages': len(msgs), 'period_pairs': len(periods),
             'period_mean_us': 1e6 * statistics.fmean(periods) if periods else math.nan,
-            'period_p50_us': 1e6 * _percentile(periods, 50),
-            'period_p99_us': 1e6 * _percentile(periods, 99),
+            'period_p50_us': 1e6 * percentile(periods, 50),
+            'period_p99_us': 1e6 * percentile(periods, 99),
             'period_max_us': 1e6 * periods[-1] if periods else math.nan})
     return out
 
@@ -437,11 +437,11 @@ def measure_lockstep(samples=20000, warmup=1000, probe_interval=1.0, period_samp
     failed = True
     try:
         # both nodes before this process's middleware threads exist (fork + threads)
-        plant = _start(plant_cmd, env, plant_log)
+        plant = start_process(plant_cmd, env, plant_log)
         t_spawn = time.monotonic()
-        loop = _start(loop_cmd, env, loop_log)
+        loop = start_process(loop_cmd, env, loop_log)
         procs = {'plant_node': plant, 'open_loop_node': loop}
-        probe = _Probe(domain_id, procs)
+        probe = Probe(domain_id, procs)
         deadline = t_spawn + timeout
         result.update(_lockstep_window(probe, procs, samples, warmup, probe_interval,
                                        period_samples, deadline))
@@ -455,10 +455,10 @@ def measure_lockstep(samples=20000, warmup=1000, probe_interval=1.0, period_samp
                 probe.close()
         finally:
             try:
-                loop_rc = _stop(loop)
+                loop_rc = stop_process(loop)
             finally:
-                plant_rc = _stop(plant)
-        plant_text, loop_text = _read(plant_log), _read(loop_log)
+                plant_rc = stop_process(plant)
+        plant_text, loop_text = read_log(plant_log), read_log(loop_log)
         plant_log.close()
         loop_log.close()
         if failed:
@@ -600,7 +600,7 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     started = time.monotonic()
     load_start = os.getloadavg()[0]
-    other = _OtherLoad()
+    other = OtherLoad()
     inproc = bench_models(args.samples, args.event, args.repeats)
     work = bench_plant_work(args.samples, args.repeats)
     other_inproc = other.share()

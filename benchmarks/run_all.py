@@ -54,8 +54,6 @@ import sys
 import tempfile
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
 for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(var, '1')
 
@@ -63,7 +61,7 @@ import controller_cost  # noqa: E402
 import ilc_update  # noqa: E402
 import plant_loop  # noqa: E402
 from plant_loop import (INSTALL, OPEN_LOOP_NODE, PLANT_NODE, ROOT,  # noqa: E402
-                        _OtherLoad, _Probe, _percentile, _read, _start, _stop)
+                        OtherLoad, Probe, percentile, read_log, start_process, stop_process)
 
 CONFIG = os.path.join(INSTALL, 'emv_bringup', 'share', 'emv_bringup', 'config',
                       'hoffmann2003.yaml')
@@ -97,7 +95,7 @@ def _vm_hwm_kb(pid):
     return math.nan
 
 
-class _OthersLoad(_OtherLoad):
+class _OthersLoad(OtherLoad):
     """plant_loop's measure of other processes' CPU, counting every reaped child as ours."""
 
     def _ours_s(self):
@@ -171,7 +169,7 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
     try:
         # the probe first, so it has matched before the first event (a composed
         # run is over in seconds); no preexec_fn in a process with DDS threads
-        probe = _Probe(domain, procs)
+        probe = Probe(domain, procs)
         from emv_plant.contract import EMV_QOS, EVENT_RECORD
         from std_msgs.msg import Float64MultiArray
         records = []
@@ -191,7 +189,7 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
             probe.executor.spin_once(timeout_sec=0.05)
             probe._check_alive()
             if other is None and records:
-                other = _OtherLoad([p.pid for p in procs.values()])
+                other = OtherLoad([p.pid for p in procs.values()])
             if time.monotonic() > deadline:
                 raise TimeoutError(f'{kind}: {len(records)} of {cycles} records in {timeout} s')
         (c0, n0, t0), (c1, n1, t1) = records[0], records[cycles]
@@ -201,8 +199,8 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
         msgs = probe.collect(n1 + 1, 30.0, hold_s=period_samples / out['samples_per_s'],
                              depth=2 * period_samples)
         periods = sorted(tb - ta for (na, ta), (nb, tb) in zip(msgs, msgs[1:]) if nb == na + 1)
-        out.update(period_pairs=len(periods), period_p50_us=1e6 * _percentile(periods, 50),
-                   period_p99_us=1e6 * _percentile(periods, 99))
+        out.update(period_pairs=len(periods), period_p50_us=1e6 * percentile(periods, 50),
+                   period_p99_us=1e6 * percentile(periods, 99))
         out['peak_kb'] = {name: _vm_hwm_kb(p.pid) for name, p in procs.items()}
     finally:
         try:
@@ -219,8 +217,8 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
 def _stop_all(procs, logs):
     """Stop ``procs`` in reverse start order; their logs' texts, logs closed."""
     for name in reversed(list(procs)):
-        _stop(procs[name])
-    texts = {name: _read(log) for name, log in logs.items()}
+        stop_process(procs[name])
+    texts = {name: read_log(log) for name, log in logs.items()}
     for log in logs.values():
         log.close()
     return texts
@@ -244,7 +242,7 @@ def learning_run(kind, domain, cycles, timeout=240.0):
     t_start = time.monotonic()
     try:
         for name, cmd in cmds.items():
-            procs[name] = _start(cmd, env, logs[name])
+            procs[name] = start_process(cmd, env, logs[name])
         deadline = t_start + timeout
         while procs[last].poll() is None:
             for name, p in procs.items():
@@ -279,7 +277,7 @@ def recorder_trial(domain, rate, seconds=2.0):
     bag = tempfile.mkdtemp(prefix='emv_rec_bench_')
     shutil.rmtree(bag)
     log = tempfile.TemporaryFile()
-    rec = _start([RECORDER, '--ros-args', '-p', f'output:={bag}'], _env(domain), log)
+    rec = start_process([RECORDER, '--ros-args', '-p', f'output:={bag}'], _env(domain), log)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('recorder_bench', context=ctx)
@@ -291,7 +289,7 @@ def recorder_trial(domain, rate, seconds=2.0):
         deadline = time.monotonic() + 20.0
         while any(p.pub.get_subscription_count() == 0 for p in pubs):
             if time.monotonic() > deadline or rec.poll() is not None:
-                raise RuntimeError(f'recorder did not subscribe: {_read(log)[-500:]}')
+                raise RuntimeError(f'recorder did not subscribe: {read_log(log)[-500:]}')
             time.sleep(0.05)
         time.sleep(0.5)
         total = int(rate * seconds)
@@ -312,7 +310,7 @@ def recorder_trial(domain, rate, seconds=2.0):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        _stop(rec, timeout=30.0)
+        stop_process(rec, timeout=30.0)
         log.close()
     from emv_bringup.analysis import load
     counts = load(bag).counts
@@ -341,12 +339,12 @@ def recorder_throughput(domain, rates):
 def smallest_node_peak(domain):
     """VmHWM of open_loop_node (the smallest node of the graph), the memory reference."""
     log = tempfile.TemporaryFile()
-    p = _start([OPEN_LOOP_NODE], _env(domain), log)
+    p = start_process([OPEN_LOOP_NODE], _env(domain), log)
     try:
         time.sleep(3.0)
         return _vm_hwm_kb(p.pid)
     finally:
-        _stop(p)
+        stop_process(p)
         log.close()
 
 

@@ -21,7 +21,7 @@ setup(
     description=open('package.xml').read().split('<description>')[1].split('</description>')[0],
     license='Apache-2.0',
     entry_points={'console_scripts': [
-        'analyze = emv_bringup.analyze:main',
+        'analyze = emv_bringup.bag_report:main',
         'compare = emv_bringup.compare:main',
         'composed = emv_bringup.composed:main',
         'fault_drill = emv_bringup.fault_drill:main',

@@ -1,1 +1,1 @@
-"""EMV testbench bringup (issue 5): configurations, recording, replay, analysis."""
+"""EMV testbench bringup: configurations, recording, replay, analysis."""

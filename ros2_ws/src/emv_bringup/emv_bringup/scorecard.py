@@ -1,7 +1,7 @@
 """``scorecard``: how a controller core does on the bench's standard scenarios.
 
 In-process, no ROS graph (:func:`emv_bringup.run.run` and
-:func:`emv_controller.comparison.compare`), for any registered core or
+:func:`emv_controller.survey.compare`), for any registered core or
 ``package.module:Class`` (docs/writing_a_controller.md), on every model it
 can design itself for:
 
@@ -27,7 +27,7 @@ from pathlib import Path
 
 from emv_bringup.plots import plot_scorecard
 from emv_bringup.run import RunConfig, run
-from emv_controller.comparison import compare, markdown
+from emv_controller.survey import compare, markdown
 from emv_controller.registry import builtins, find_core, make_controller
 from emv_plant.models import MODELS, make_model
 

@@ -1,1 +1,1 @@
-"""EMV inner-loop controllers (issue 3) and the open-loop test client of the plant."""
+"""EMV inner-loop controllers and the open-loop test client of the plant."""

@@ -58,12 +58,12 @@ from emv_controller.estimation import (DEFAULT_PROCESS, FLUX_FLOOR, Estimate, ch
                                        position_sigma, predict_covariance, scalar_update,
                                        sensor_noise)
 
-__all__ = ['ExtendedKalman', 'UNSEAT']
+__all__ = ['ExtendedKalman', 'UNSEAT', 'UNSEATED_V']
 
 #: standard deviations of a reading beyond which a seated estimate leaves its seat
 UNSEAT = 5.0
-# velocity standard deviation (m/s) of an estimate that has just left a seat
-_UNSEATED_V = 0.1
+#: velocity standard deviation (m/s) of an estimate that has just left a seat
+UNSEATED_V = 0.1
 # forward-difference steps: position (m), velocity (m/s), coil state (relative
 # to max(abs(state), the coil state of 1 A at the seat))
 _DY, _DV, _DC = 1.0e-9, 1.0e-4, 1.0e-7
@@ -386,7 +386,7 @@ class ExtendedKalman:
         if not (off_current or off_position):
             return False
         self.seat = 0
-        self._p[0][0], self._p[1][1] = sig * sig, _UNSEATED_V ** 2
+        self._p[0][0], self._p[1][1] = sig * sig, UNSEATED_V ** 2
         return True
 
     def _pin(self):

@@ -38,13 +38,15 @@ from scipy.special import lambertw
 from emv_controller.base import EventController, float_rows, hold_voltage, landed
 from emv_controller.closed_loop import simulate_event
 
-__all__ = ['EndControl', 'FlatMap', 'FlatTrajectory', 'FlatnessController', 'PAPER_GAINS', 'Plan',
-           'VelocityFilter', 'design_trajectory', 'preset_onset']
+__all__ = ['DURATION', 'EndControl', 'FlatMap', 'FlatTrajectory', 'FlatnessController',
+           'PAPER_GAINS', 'Plan', 'VelocityFilter', 'design_trajectory', 'preset_onset']
 
 #: Sec. V error-dynamics gains (k0 1/s^3, k1 1/s^2, k2 1/s)
 PAPER_GAINS = (8.0e12, 1.02248e9, 6.0e4)
-# Sec. IV: spline order (quartic), number of knots, end-control duration (s)
-_ORDER, _KNOTS, _DURATION = 5, 6, 1.84e-3
+# Sec. IV: spline order (quartic), number of knots
+_ORDER, _KNOTS = 5, 6
+#: Sec. IV: end-control duration (s), the default of every EndControl core
+DURATION = 1.84e-3
 # samples the estimate must stay within 10 um of the seat, at rest, to count as landed
 _LANDED_SAMPLES = 3
 _SEATED_SPEED = 5.0e-3
@@ -196,7 +198,7 @@ class FlatTrajectory:
         return tab[j] + (u - j) * (tab[j + 1] - tab[j])
 
 
-def design_trajectory(flat, x0, v0, i0, duration=_DURATION, v_land_max=0.1, v_max=42.0,
+def design_trajectory(flat, x0, v0, i0, duration=DURATION, v_land_max=0.1, v_max=42.0,
                       n_check=101, margin=0.01):
     """Solve the feasibility problem of Sec. IV for a :class:`FlatTrajectory`.
 
@@ -663,7 +665,7 @@ class FlatnessController(EndControl):
     reference = 'Chung, Koch, Lynch, IEEE TCST 15(2), 2007, Sec. III-V'
 
     def __init__(self, model, sample_time, supply_voltage, start_gap=1.45e-3, v0=None, i0=8.9,
-                 duration=_DURATION, v_land_max=0.1, gains=PAPER_GAINS, pole_scale=None,
+                 duration=DURATION, v_land_max=0.1, gains=PAPER_GAINS, pole_scale=None,
                  sampled='matched', acceleration='model', position_noise=3.0e-5,
                  force_noise=20.0, alpha=0.8, u_pre=None, i_min=0.5, held_plan=False):
         super().__init__(model, sample_time, supply_voltage)

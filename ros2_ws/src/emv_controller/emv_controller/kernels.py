@@ -149,7 +149,7 @@ def _min(a, b):
 def ekf_params(ekf):
     """The parameter vector of the EKF kernels for an ``ExtendedKalman``."""
     kind, mp = model_params(ekf.model)   # models of 4 states (y, v, both fluxes)
-    from emv_controller.ekf import _UNSEATED_V, UNSEAT
+    from emv_controller.ekf import UNSEATED_V, UNSEAT
     m, noise, pn = ekf.model, ekf.noise, ekf.process
     s = m.seated_state(1, 0.0)   # substeps as ekf.py's predict: a constant rate for these models
     n_sub = min(max(math.ceil(ekf.sample_time * m.stiffness_rate(s) / ekf.rate_step), 1),
@@ -159,7 +159,7 @@ def ekf_params(ekf):
             ekf._coil_scale, ekf.resistance, noise.position_open, noise.position_closed,
             noise.current, noise.flux, float(noise.use_flux), pn.voltage, pn.resistance_noise,
             pn.force, pn.force_rate, pn.force_slope, pn.resistance_rate, UNSEAT,
-            _UNSEATED_V ** 2, kind]
+            UNSEATED_V ** 2, kind]
     assert len(head) == _MODEL
     return np.concatenate([np.array(head, dtype=float), mp])
 

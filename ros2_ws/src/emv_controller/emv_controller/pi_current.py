@@ -34,7 +34,7 @@ Eq. (1) (``chung2007``).
 
 import math
 
-from emv_controller.flatness import _DURATION, EndControl
+from emv_controller.flatness import DURATION, EndControl
 
 __all__ = ['PICurrentController']
 
@@ -76,7 +76,7 @@ class PICurrentController(EndControl):
 
     def __init__(self, model, sample_time, supply_voltage, kp=2500.0, ki=350.0,
                  current_feedforward=True, current_bandwidth=0.5, start_gap=1.45e-3, v0=None,
-                 i0=8.9, duration=_DURATION, v_land_max=0.1, u_pre=None,
+                 i0=8.9, duration=DURATION, v_land_max=0.1, u_pre=None,
                  position_noise=3.0e-5, force_noise=20.0, catch_gap=0.3e-3, held_plan=True):
         super().__init__(model, sample_time, supply_voltage)
         if not 0.0 < current_bandwidth <= 1.0:

@@ -1,1 +1,1 @@
-"""EMV cycle-to-cycle learning (issue 4): SVD ILC core and supervisor node."""
+"""EMV cycle-to-cycle learning: SVD ILC core and supervisor node."""

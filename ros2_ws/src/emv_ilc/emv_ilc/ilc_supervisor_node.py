@@ -40,7 +40,7 @@ from emv_plant.readiness import ReadyWatch, announce_ready
 # the per-sample fields of an event record
 _S = EVENT_RECORD.samples
 
-__all__ = ['PARAMETERS', 'SupervisorNode', 'main']
+__all__ = ['PARAMETERS', 'SupervisorNode', 'main', 'report_on_exit']
 
 _INNER = {spec.name: spec for spec in inner_loop.PARAMETERS}
 
@@ -490,7 +490,10 @@ class SupervisorNode(Node):
         return {'cycles': self.sup.results, 'skipped': self.sup.skipped}
 
 
-def _report(node):
+def report_on_exit(node):
+    """At the end of a run: wait until the last metrics are acknowledged, then
+    print the supervisor's one-line JSON result on stderr (the executable's and
+    the composed process's exit report)."""
     node.flush()
     print(json.dumps({'done': node.sup.done, 'cycles': len(node.sup.results),
                       'skipped': node.sup.skipped}), file=sys.stderr)
@@ -498,7 +501,7 @@ def _report(node):
 
 def main(args=None):
     """Entry point of the ``ilc_supervisor`` executable."""
-    return run_node(SupervisorNode, args, until=lambda node: node.sup.done, on_exit=_report)
+    return run_node(SupervisorNode, args, until=lambda node: node.sup.done, on_exit=report_on_exit)
 
 
 if __name__ == '__main__':

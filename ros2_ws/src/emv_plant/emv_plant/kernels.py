@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit, types
 
 from emv_plant.models import Chung2007, Hoffmann2003, Hoffmann2003Printed, Peterson2006
-from emv_plant.models.chung2007 import _MAX_EXPONENT
+from emv_plant.models.chung2007 import MAX_EXPONENT
 
 __all__ = ['SampleKernel']
 
@@ -110,7 +110,7 @@ def _chung_coil(p, i, gap, gap_rate, e_volts):
     f = 2.0 * c1 / d + c3
     df_dgap = -2.0 * c1 / (d * d)
     a = abs(i) * f
-    unsat = math.exp(-(_MAX_EXPONENT if _MAX_EXPONENT < a else a))
+    unsat = math.exp(-(MAX_EXPONENT if MAX_EXPONENT < a else a))
     sat = lambda_s * unsat
     force = lambda_s * (-df_dgap) / (f * f) * (1.0 - (1.0 + a) * unsat)
     di = (e_volts - sat * i * df_dgap * gap_rate) / (sat * f + l_0)
@@ -152,7 +152,7 @@ def _chung_rate(p, s):
         d = gap + c2 - y_seat
         f = 2.0 * c1 / d + c3
         a = abs(i) * f
-        unsat = math.exp(-(_MAX_EXPONENT if _MAX_EXPONENT < a else a))
+        unsat = math.exp(-(MAX_EXPONENT if MAX_EXPONENT < a else a))
         r = r_c / (lambda_s * f * unsat + l_0) + v * 2.0 * c1 / (d * d * f)
         rate = r if r > rate else rate
     return rate

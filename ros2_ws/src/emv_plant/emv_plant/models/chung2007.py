@@ -32,10 +32,10 @@ import math
 
 from emv_plant.models.base import ActuatorModel, ModelParameterError
 
-__all__ = ['Chung2007']
+__all__ = ['Chung2007', 'MAX_EXPONENT']
 
-# exp(-a) is floored here so the stiffness estimate stays finite
-_MAX_EXPONENT = 700.0
+#: exp(-a) is floored here so the stiffness estimate stays finite
+MAX_EXPONENT = 700.0
 
 
 class Chung2007(ActuatorModel):
@@ -86,7 +86,7 @@ class Chung2007(ActuatorModel):
         f = 2.0 * self.c1 / d + self.c3
         df_dgap = -2.0 * self.c1 / (d * d)
         a = abs(i) * f
-        unsat = math.exp(-min(a, _MAX_EXPONENT))
+        unsat = math.exp(-min(a, MAX_EXPONENT))
         sat = self.lambda_s * unsat
         lam = self.lambda_s - sat
         force = self.lambda_s * (-df_dgap) / (f * f) * (1.0 - (1.0 + a) * unsat)
@@ -175,7 +175,7 @@ class Chung2007(ActuatorModel):
         for i, gap in ((s[2], s[0] + self.y_seat), (s[3], self.y_seat - s[0])):
             d = gap + self.c2 - self.y_seat
             f = 2.0 * self.c1 / d + self.c3
-            unsat = math.exp(-min(abs(i) * f, _MAX_EXPONENT))
+            unsat = math.exp(-min(abs(i) * f, MAX_EXPONENT))
             rate = max(rate, self.r_c / (self.lambda_s * f * unsat + self.l_0)
                        + v * 2.0 * self.c1 / (d * d * f))
         return rate
