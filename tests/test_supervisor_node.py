@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from emv_ilc.ilc_supervisor_node import SupervisorNode
+from emv_ilc.ilc_supervisor_node import SupervisorNode, finished
 from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
 from emv_plant.plant_node import PlantNode
@@ -28,14 +28,15 @@ class StubController(Node):
     Between events it re-publishes the truth of the sample it waits at, as a
     lock-step plant does.  With ``late`` > 0 it subscribes and says it is ready
     only that many seconds after it started publishing (a controller still
-    designing).  ``misbehave``: cycle -> 'silent' (no record), 'twice',
+    designing); ``summary``: further items of its ready status.  ``misbehave``: cycle -> 'silent' (no record), 'twice',
     'bad_shape', or 'restart' (no record; the plant is dead for
     ``RESTART_GAP`` s, then a new one waits at sample 0, valve closed)."""
 
     RESTART_GAP = 0.8
 
-    def __init__(self, context, misbehave=None, late=0.0):
+    def __init__(self, context, misbehave=None, late=0.0, summary=None):
         super().__init__('stub_controller', context=context)
+        self.summary = summary or {}
         self.commands, self.feedforwards, self.metrics = [], [], []
         self.misbehave = misbehave or {}
         self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
@@ -67,7 +68,7 @@ class StubController(Node):
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic,
                                  lambda m: self.metrics.append(CYCLE_METRICS.unpack(m, False)),
                                  EMV_QOS)
-        announce_ready(self, controller='stub')
+        announce_ready(self, controller='stub', **self.summary)
 
     def on_cmd(self, msg):
         cycle, event, n0 = VALVE_COMMAND.unpack(msg)
@@ -137,6 +138,28 @@ def test_the_first_event_waits_for_the_controllers_ready_status(ros_context):
     spin_until(ex, lambda: sup.sup.done)
     assert [c[:2] for c in stub.commands] == [(0.0, -1.0), (1.0, 1.0)]
     assert [r['cycle'] for r in sup.sup.results] == [0, 1] and not sup.sup.skipped
+
+
+def test_a_controller_on_another_sample_time_is_an_error_naming_both_values(ros_context):
+    """The nodes of one graph share model and sample time: a controller that
+    says it runs at 0.2 ms beside a 0.1 ms supervisor ends the run unstarted."""
+    sup, stub, ex = run(ros_context, {'summary': {'model': 'hoffmann2003', 'sample_time': 2e-4}},
+                        cycles=2)
+    spin_until(ex, lambda: finished(sup))
+    assert sup.fault == ('stub_controller has sample_time 0.0002, ilc_supervisor has 0.0001: '
+                         'every node of the graph must have the same')
+    assert sup.status()['fault'] == sup.fault
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert not stub.commands and not sup.sup.results
+
+
+def test_a_controller_on_the_same_design_starts_the_run(ros_context):
+    sup, stub, ex = run(ros_context, {'summary': {'model': 'hoffmann2003', 'sample_time': 1e-4}},
+                        cycles=2, dwell=0.002)
+    spin_until(ex, lambda: sup.sup.done)
+    assert not sup.fault and len(stub.commands) == 2
 
 
 def test_bad_duplicate_and_missing_records_are_skipped(ros_context):

@@ -23,7 +23,7 @@ import argparse
 import sys
 
 from emv_controller.controller_node import ControllerNode
-from emv_ilc.ilc_supervisor_node import SupervisorNode, report_on_exit
+from emv_ilc.ilc_supervisor_node import SupervisorNode, finished, report_on_exit
 from emv_plant import lockstep
 from emv_plant.contract import MEASUREMENT, VOLTAGE_COMMAND
 from emv_plant.node_tools import run_nodes
@@ -40,7 +40,7 @@ def _auto_done(node):
 COMPONENTS = {
     'plant_node': (PlantNode, None, PlantNode.report),
     'controller_node': (ControllerNode, None, None),
-    'ilc_supervisor': (SupervisorNode, lambda node: node.sup.done, report_on_exit),
+    'ilc_supervisor': (SupervisorNode, finished, report_on_exit),
 }
 
 

@@ -8,6 +8,8 @@ is created, publishes one latched status on :data:`~emv_plant.contract.READY`
 (:func:`announce_ready`); a node that depends on another waits for that
 status (:class:`ReadyWatch`).  The status carries an instance id that is new
 at every start, so a waiter can tell a restarted node from the one it served.
+The statuses also carry the design parameters the nodes of one graph must
+share (:data:`SHARED`); :func:`disagreement` names a node that differs.
 """
 
 import uuid
@@ -16,7 +18,10 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from emv_plant.contract import READY, READY_QOS
 
-__all__ = ['ReadyWatch', 'announce_ready']
+__all__ = ['ReadyWatch', 'SHARED', 'announce_ready', 'disagreement']
+
+#: design parameters every node of one graph must have alike
+SHARED = ('model', 'sample_time')
 
 
 def announce_ready(node, **summary):
@@ -28,6 +33,24 @@ def announce_ready(node, **summary):
         level=DiagnosticStatus.OK, name=node.get_name(), message='ready', hardware_id=instance,
         values=[KeyValue(key=k, value=str(v)) for k, v in summary.items()]))
     return instance
+
+
+def disagreement(own_name, own, name, summary):
+    """The text naming both values where node ``name``'s ready ``summary``
+    (values as strings) differs from ``own`` (this node's parameters) on a
+    :data:`SHARED` parameter both carry; None where they agree."""
+    for key in SHARED:
+        if key in own and key in summary and not _same(own[key], summary[key]):
+            return (f'{name} has {key} {summary[key]}, {own_name} has {own[key]}: '
+                    'every node of the graph must have the same')
+    return None
+
+
+def _same(value, text):
+    try:
+        return float(value) == float(text)
+    except (TypeError, ValueError):
+        return str(value) == text
 
 
 class ReadyWatch:
