@@ -17,8 +17,8 @@ from emv_controller.registry import (AUTO, OWN_OBSERVER, available, find_core,
                                      make_controller)
 from emv_controller.valve_event import ValveEventRunner, WrongState
 from emv_plant.contract import MEASUREMENT, FieldError
-from emv_plant.models import MODELS, make_model
-from emv_plant.parameters import Spec, finite, one_of
+from emv_plant.models import make_model
+from emv_plant.parameters import SHARED, Spec, finite, one_of
 
 __all__ = ['InnerLoop', 'PARAMETERS', 'Rejected', 'event_name']
 
@@ -26,20 +26,16 @@ PARAMETERS = (
     Spec('controller', 'lqr', ' | '.join(sorted(available())) + ' | package.module:Class',
          lambda x: isinstance(x, str) and find_core(x) is not None,   # its error names it
          'inner-loop controller core: a registered name (emv_controller.interface) or a class'),
-    Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
-         'actuator model the controller designs itself for'),
+    SHARED['model']._replace(description='actuator model the controller designs itself for'),
     Spec('estimator', AUTO, ' | '.join((AUTO, OWN_OBSERVER) + tuple(sorted(ESTIMATORS))),
          one_of(AUTO, OWN_OBSERVER, *ESTIMATORS),
          f"state estimate of the inner loop: {OWN_OBSERVER} = the controller's paper's own "
          f"observer; ekf / kalman fuse position, currents and flux (cores that take an "
          f"estimator: lqr); "
          f"{AUTO} = ekf where the controller takes it, its own observer elsewhere"),
-    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
-         'sample period (must match the plant)'),
-    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
-         finite(0.0, 1000.0), 'voltage limit of the commands'),
-    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
-         'seat the armature starts on'),
+    SHARED['sample_time']._replace(description='sample period (must match the plant)'),
+    SHARED['supply_voltage']._replace(description='voltage limit of the commands'),
+    SHARED['initial_state']._replace(description='seat the armature starts on'),
     Spec('auto_cycles', 0, 'integer >= 0', lambda x: type(x) is int and x >= 0,
          'standalone: run this many alternating events (0 = wait for valve commands)'),
     Spec('auto_interval', 0.01, '(0, 10] s', finite(0.0, 10.0, lo_open=True),

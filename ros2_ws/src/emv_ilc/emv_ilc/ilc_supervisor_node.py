@@ -34,7 +34,7 @@ from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEE
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
-from emv_plant.parameters import Spec, check_specs, finite, one_of
+from emv_plant.parameters import SHARED, Spec, check_specs, finite, one_of
 from emv_plant.readiness import ReadyWatch, announce_ready, disagreement
 
 # the per-sample fields of an event record
@@ -49,8 +49,8 @@ PARAMETERS = (
          'valve events to run (one cycle = one full armature travel)'),
     Spec('dwell', 0.005, '[0.001, 10] s of plant time', finite(0.001, 10.0),
          'from the end of an event record to the next release'),
-    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
-         'seat the valve starts on (the first event leaves it)'),
+    SHARED['initial_state']._replace(description='seat the valve starts on (the first event '
+                                                 'leaves it)'),
     Spec('ilc', True, 'true | false', one_of(True, False), 'learn the feedforward'),
     Spec('ilc_settings', 'best', ' | '.join(SETTINGS), one_of(*SETTINGS),
          'best: the preset level from each outcome (emv_ilc.energy); paper: seed 000 Sec. VI '
@@ -70,9 +70,8 @@ PARAMETERS = (
       for name, what in (('controller', 'the inner loop the learner is designed for'),
                          ('model', 'model the learner is designed on'),
                          ('estimator', "the inner loop's state estimate"))),
-    Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True), 'sample period'),
-    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
-         finite(0.0, 1000.0), 'no feedforward beyond this is released'),
+    SHARED['sample_time']._replace(description='sample period'),
+    SHARED['supply_voltage']._replace(description='no feedforward beyond this is released'),
     Spec('gas_force_step', 0.0, '[0, 100] N', finite(0.0, 100.0),
          'gas-force peak increment every gas_force_every openings (seed 000: 2 N)'),
     Spec('gas_force_every', 10, 'integer >= 1', lambda x: type(x) is int and x >= 1,

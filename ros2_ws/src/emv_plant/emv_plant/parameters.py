@@ -1,7 +1,11 @@
 """Node parameters: specs with defaults and allowed ranges, and their checks
 (pure Python).  Every node declares its specs; :func:`check_specs` fails with
 a message naming the parameter and its allowed range, before anything is
-started.  ``PARAMETERS`` are plant_node's.
+started.  ``PARAMETERS`` are plant_node's.  :data:`SHARED` declares once
+the parameters every node of a graph has alike (the bringup configurations
+set them in their ``/**`` block; the supervisor checks model and sample time
+across the nodes' ready statuses); a node takes them with its own
+description where its use differs.
 """
 
 import math
@@ -11,8 +15,8 @@ from emv_plant.models import MODELS
 from emv_plant.models.base import SCALE_NAMES
 from emv_plant.sensors import FLUX_SOURCES
 
-__all__ = ['PARAMETERS', 'ParameterError', 'Spec', 'check', 'check_one', 'check_specs',
-           'finite', 'one_of']
+__all__ = ['PARAMETERS', 'ParameterError', 'SHARED', 'Spec', 'check', 'check_one',
+           'check_specs', 'finite', 'one_of']
 
 Spec = namedtuple('Spec', 'name default allowed test description')
 
@@ -34,25 +38,32 @@ def one_of(*options):
     return lambda x: any(x == o and type(x) is type(o) for o in options)
 
 
-#: supply_voltage <= 0 means "the model's rig supply" (seed 000: 200 V, seeds
-#: 002/003: 180 V, seed 001: 42 V)
-PARAMETERS = (
+#: the parameters every node of one graph has alike, by name; supply_voltage
+#: <= 0 means "the model's rig supply" (seed 000: 200 V, seeds 002/003: 180 V,
+#: seed 001: 42 V)
+SHARED = {spec.name: spec for spec in (
     Spec('model', 'hoffmann2003', ' | '.join(sorted(MODELS)), one_of(*MODELS),
          'actuator model (paper)'),
     Spec('sample_time', 1.0e-4, '(0, 0.01] s', finite(0.0, 0.01, lo_open=True),
          'sample period of the zero-order hold'),
+    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
+         'seat at t = 0 (closed = upper)'),
+    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
+         finite(0.0, 1000.0), 'commands are clipped to plus/minus this'))}
+
+PARAMETERS = (
+    SHARED['model'],
+    SHARED['sample_time'],
     Spec('mode', 'lockstep', 'lockstep | realtime', one_of('lockstep', 'realtime'),
          'lockstep: wait for command n before integrating; realtime: wall clock'),
     Spec('sensor_noise', False, 'true | false', one_of(True, False),
          'position (seed 000 Sec. VIII) and current noise'),
     Spec('seed', 0, 'integer >= 0', lambda x: type(x) is int and x >= 0,
          'seed of the sensor-noise generator'),
-    Spec('initial_state', 'closed', 'closed | open', one_of('closed', 'open'),
-         'seat at t = 0 (closed = upper)'),
+    SHARED['initial_state'],
     Spec('initial_hold_voltage', 0.0, '[0, supply_voltage] V', finite(0.0),
          'held coil starts at this voltage\'s steady-state flux; 0 = released at t = 0'),
-    Spec('supply_voltage', 0.0, '(0, 1000] V, or 0 for the model\'s rig supply',
-         finite(0.0, 1000.0), 'commands are clipped to plus/minus this'),
+    SHARED['supply_voltage'],
     Spec('gas_force_peak', 0.0, 'finite N, |F| <= 2000', finite(-2000.0, 2000.0),
          'peak gas force at the upper seat during opening (signed; run-time settable)'),
     Spec('restitution', 0.0, '[0, 1)', finite(0.0, 0.999), 'coefficient of restitution'),
