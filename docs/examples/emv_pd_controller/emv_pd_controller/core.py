@@ -17,8 +17,6 @@ Its defaults land hoffmann2003 from a held seat at 0.13 m/s in 4.1 ms
 papers' cores, which is what the scorecard is for.
 """
 
-import math
-
 from emv_controller.base import EventController, hold_voltage, landed
 
 
@@ -40,11 +38,8 @@ class PDController(EventController):
         self.start()
 
     def start(self, feedforward=None):
-        self.phase = 'release'
-        self.switch_index = None
-        self.y_fb = self.v_fb = math.nan
+        super().start(feedforward)      # phase, switch, signals: the base's reset
         self._y_prev = None
-        self.signals = {}
 
     def update(self, s):
         y_seat = self.model.y_seat

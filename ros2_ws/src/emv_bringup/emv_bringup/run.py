@@ -29,7 +29,6 @@ from pathlib import Path
 import yaml
 
 from emv_controller.inner_loop import InnerLoop
-from emv_ilc.metrics import event_metrics, leave_time
 from emv_ilc.supervisor import Supervisor
 from emv_plant.parameters import check, check_specs
 from emv_plant.plant import Plant

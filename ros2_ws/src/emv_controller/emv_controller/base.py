@@ -119,6 +119,13 @@ class EventController:
         self.model = model
         self.sample_time = float(sample_time)
         self.supply = float(supply_voltage)
+        EventController.start(self)
+
+    def start(self, feedforward=None):
+        """Reset for a new event that releases at k = 0: what every core shares.
+        A core extends it (``super().start(feedforward)``) with its own state."""
+        #: the event's Feedforward, or None (the core's own)
+        self.feedforward = feedforward
         self.phase = 'release'
         #: k of the feedback switch in the current event (None before it)
         self.switch_index = None
@@ -126,10 +133,6 @@ class EventController:
         self.y_fb = self.v_fb = math.nan
         #: last per-sample signals for the event record: name -> float
         self.signals = {}
-
-    def start(self, feedforward=None):
-        """Reset for a new event that releases at k = 0."""
-        raise NotImplementedError
 
     def update(self, sample):
         """Return ``(u_l, u_u)`` (V, finite, within the supply) for ``sample``."""

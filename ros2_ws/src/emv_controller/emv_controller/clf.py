@@ -285,11 +285,7 @@ class SontagController(EventController):
 
     def start(self, feedforward=None):
         """Reset phase, observer and release sequence for an event released at k = 0."""
-        self.feedforward = feedforward
-        self.phase = 'release'
-        self.switch_index = None
-        self.y_fb = self.v_fb = math.nan
-        self.signals = {}
+        super().start(feedforward)
         self._z = None             # observer state (acting frame)
         self._near = 0             # samples the estimate has been on the seat
         self._decay = False        # Eq. (16) active on the releasing coil

@@ -10,7 +10,6 @@ in the log.  Feedforward arrives on /emv/feedforward between events.
 Run: ``ros2 run emv_controller controller_node --ros-args -p controller:=lqr``.
 """
 
-import math
 import sys
 import time
 

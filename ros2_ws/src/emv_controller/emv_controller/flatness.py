@@ -507,15 +507,11 @@ class EndControl(EventController):
 
     def start(self, feedforward=None):
         """Reset for an event released at k = 0."""
-        self.feedforward = feedforward
-        self.phase = 'release'
-        self.switch_index = None
-        self.y_fb = self.v_fb = math.nan
+        super().start(feedforward)
         self.filter.reset(-self.model.y_seat)
         self._tau0 = 0.0
         self._near = 0
         self.plan, self._chosen = self.plans[0], False
-        self.signals = {}
 
     def _preset(self, k, x, v):
         ff = self.feedforward

@@ -170,10 +170,7 @@ class LQRObserverController(EventController):
 
     def start(self, feedforward=None):
         """Reset observer and phase for an event released at k = 0."""
-        self.feedforward = feedforward
-        self.phase = 'release'
-        self.switch_index = None
-        self.y_fb = self.v_fb = math.nan
+        super().start(feedforward)
         # the armature rests on the upper seat, the lower coil is unenergised
         x0 = (self.model.y_seat - self.lin.y0, 0.0, -self.lin.c0)
         self._z = self._state_from_estimate(x0)
@@ -184,7 +181,6 @@ class LQRObserverController(EventController):
         self._touched = False
         self._holding = False
         self._planned_landing = 0
-        self.signals = {}
 
     def _state_from_estimate(self, x):
         # with zero inputs x_hat = Cd z, so z = Cd^-1 x_hat

@@ -329,10 +329,7 @@ class PositionFluxController(EventController):
 
     def start(self, feedforward=None):
         """Reset for a new event released at k = 0; ``feedforward`` as in base."""
-        self.phase = 'release'
-        self.switch_index = None
-        self.y_fb = self.v_fb = math.nan
-        self.signals = {}
+        super().start(feedforward)
         self._u_pre = tuple(feedforward.u_pre) if feedforward and len(feedforward.u_pre) else ()
         self._y_r = tuple(feedforward.y_r) if feedforward and len(feedforward.y_r) else ()
         self._prev = None
