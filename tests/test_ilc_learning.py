@@ -25,8 +25,9 @@ import pytest
 from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.lqr_observer import LQRObserverController
-from emv_ilc.learning import (ConvergenceError, CycleData, Eq9Planner, HermitePlanner,
-                              ILCLearner, decoupling_law)
+from emv_ilc.learning import (ConvergenceError, CycleData, Decoupling, Eq9Planner,
+                              HermitePlanner, ILCLearner, Lifting, TrustRegion, Update,
+                              decoupling_law)
 from emv_ilc.lifted import (averaged_time_constant, convolution_matrix, flux_impulse,
                             flux_response, lifted_model, markov_parameters, paper_time_constant,
                             simulated_flux_response)
@@ -207,7 +208,7 @@ def test_without_scaling_the_preset_is_never_learned(lqr):
     assert 1e-9 < sig[preset_dir] / sig[0] < 1e-6
     moved = {}
     for scale in (1.0, 'balanced'):
-        lr = _linear_learner(voltage_scale=scale)
+        lr = _linear_learner(decoupling=Decoupling(voltage_scale=scale))
         target = lr.lifted.P[:, :M - N] @ np.full(M - N, -10.0)   # a 10 V lower preset
         ff = lr.feedforward()
         for _ in range(30):
@@ -241,7 +242,7 @@ def test_switch_moving_between_cycles_does_not_corrupt_learning():
 
 
 def test_fall_back_backtracks_then_settles_on_the_softest_input():
-    lr = _linear_learner(max_backtracks=3)
+    lr = _linear_learner(trust=TrustRegion(max_backtracks=3))
     offset = 2e-5 * np.ones(N)
     cycle, u_good = _linear_cycle(lr, lr.feedforward(), offset, v_c=-0.1)
     ff1, info = lr.update(cycle)
@@ -280,7 +281,7 @@ def test_bad_samples_and_landing_outside_the_window_are_not_learned():
 
 
 def test_per_cycle_bound_shortens_the_update():
-    lr = _linear_learner(max_step_voltage=0.5, max_step_reference=1e-6)
+    lr = _linear_learner(update=Update(max_step_voltage=0.5, max_step_reference=1e-6))
     ff, info = lr.update(_linear_cycle(lr, lr.feedforward(), 1e-4 * np.ones(N))[0])
     assert info['limited'] < 1.0
     assert info['step'][0] <= 0.5 + 1e-12 and info['step'][1] <= 1e-6 * (1 + 1e-12)
@@ -288,8 +289,8 @@ def test_per_cycle_bound_shortens_the_update():
 
 def test_q_filter_and_forgetting_keep_a_convergent_design(lqr):
     lr = ILCLearner(lqr.closed_loop(), TS, 20, 50, paper_time_constant(MODEL),
-                    y_seat=MODEL.y_seat, u_eq=lqr.u_eq, supply=200.0, forgetting=0.95,
-                    q_cutoff=0.3)
+                    y_seat=MODEL.y_seat, u_eq=lqr.u_eq, supply=200.0,
+                    update=Update(forgetting=0.95, q_cutoff=0.3))
     assert lr.report.ok
     assert np.allclose(lr.Q[:30, :30], 0.95 * np.eye(30))
     assert np.allclose(lr.Q[30:, 30:].sum(axis=1), 0.95, atol=0.05)   # unit DC gain x 0.95
@@ -397,7 +398,8 @@ def test_best_settings_land_softly_within_20_cycles(lqr):
     tr = paper_time_constant(MODEL)
     p_phi = simulated_flux_response(run, flux_impulse(tr, TS, 30), 20, MODEL.y_seat, [lqr.u_eq])
     learner = ILCLearner(lqr.closed_loop(), TS, 20, 50, tr, y_seat=MODEL.y_seat, u_eq=lqr.u_eq,
-                         supply=200.0, planner=HermitePlanner(MODEL.y_seat), p_phi=p_phi)
+                         supply=200.0, planner=HermitePlanner(MODEL.y_seat),
+                         lifting=Lifting(p_phi=p_phi))
     rows = _learn(lqr, learner, 60)
     assert _case1(rows) is not None, rows
 

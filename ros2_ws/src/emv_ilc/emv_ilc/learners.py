@@ -27,7 +27,7 @@ from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
 from emv_ilc.energy import EnergyLoop, calibrate, outcome
-from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner
+from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner, Lifting
 from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_constant,
                             simulated_flux_response)
 from emv_plant.contract import EVENT_RECORD
@@ -148,7 +148,8 @@ def _learner(core, model, sample_time, supply, settings):
         tau, gain = averaged_time_constant(model)
     if settings == 'paper':
         return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
-                          u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre)
+                          u_eq=core.u_eq, supply=supply, lifting=Lifting(flux_gain=gain),
+                          u_pre=u_pre)
 
     def run(u_pre, y_r):
         r = simulate_event(core, model, sample_time=sample_time,
@@ -159,8 +160,9 @@ def _learner(core, model, sample_time, supply, settings):
     p_phi = simulated_flux_response(run, flux_impulse(tau, sample_time, N_IN - N_OUT, gain),
                                     N_OUT, model.y_seat, [u_pre])
     return ILCLearner(closed, sample_time, N_OUT, N_IN, tau, y_seat=model.y_seat,
-                      u_eq=core.u_eq, supply=supply, flux_gain=gain, u_pre=u_pre,
-                      planner=HermitePlanner(model.y_seat), p_phi=p_phi)
+                      u_eq=core.u_eq, supply=supply, u_pre=u_pre,
+                      lifting=Lifting(flux_gain=gain, p_phi=p_phi),
+                      planner=HermitePlanner(model.y_seat))
 
 
 def make_learners(params, supply):

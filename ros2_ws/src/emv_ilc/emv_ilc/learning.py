@@ -32,10 +32,24 @@ from scipy.signal import butter, filtfilt
 
 from emv_ilc.lifted import CONTACT_GAP, contact_clamp, lifted_model
 
-__all__ = ['DEFAULT_SIZES', 'LAWS', 'ConvergenceError', 'CycleData', 'DesignReport', 'Eq9Planner',
-           'HermitePlanner', 'ILCLearner', 'decoupling_law']
+__all__ = ['DEFAULT_SIZES', 'LAWS', 'ConvergenceError', 'CycleData', 'Decoupling', 'DesignReport',
+           'Eq9Planner', 'HermitePlanner', 'ILCLearner', 'Lifting', 'TrustRegion', 'Update',
+           'decoupling_law']
 
 LAWS = ('paper', 'transpose', 'pinv')
+
+#: the decoupling law and the preset block's scaling (see :class:`ILCLearner`)
+Decoupling = namedtuple('Decoupling', 'law gain transpose_c rcond check voltage_scale balance',
+                        defaults=('paper', 1.0, None, None, 'raise', 'balanced', 1.0))
+#: what one cycle's update may change (see :class:`ILCLearner`)
+Update = namedtuple('Update', 'forgetting q_cutoff max_step_voltage max_step_reference',
+                    defaults=(1.0, None, None, None))
+#: bad cycles, backtracking and settling (see :class:`ILCLearner`)
+TrustRegion = namedtuple('TrustRegion', 'fallback_ratio fallback_floor max_backtracks '
+                                        'resume_ratio', defaults=(2.0, 0.1, 8, 2.0))
+#: options of :func:`emv_ilc.lifted.lifted_model` and a given ``p_phi``
+Lifting = namedtuple('Lifting', 'flux_gain initial_state coil_index p_phi',
+                     defaults=(1.0, None, 2, None))
 
 #: design-time convergence report: ``sigma`` singular values (N), ``e``, ``s``
 #: (M) the law's diagonals, ``rates`` ``|s_i - e_i sigma_i|`` on the range and
@@ -228,53 +242,54 @@ class ILCLearner:
         of the preset deviations (``core.u_eq``).
     supply : float
         The issued preset voltage stays within plus/minus this (V).
-    law, gain, transpose_c, rcond, check
-        See :func:`decoupling_law`.
-    voltage_scale : float or 'balanced'
-        Volts per unit of the scaled preset block (the reference block is in
-        metres).  ``'balanced'`` (default): chosen so that the scaled preset
-        block ``P_phi`` has ``balance`` times the 2-norm of ``P_yr`` (about
-        4.4e4 V per m for the seed 000 LQR loop); then the preset shares the
-        first singular direction with the reference (about half its weight),
-        i.e. learns at the fastest rate.  ``1.0`` = SI, the paper as printed:
-        the preset's direction is ~4e-8 of ``sigma_0`` and never learns.
-    balance : float
-        See ``voltage_scale`` (default 1: on the nonlinear seed 000 loop 0.1
-        and 10 learned no faster).
-    forgetting : float
-        Q = ``forgetting`` I on the whole update (1 = off; < 1 pulls the input
-        back towards the equilibrium each cycle and bounds what noise can
-        accumulate, at the price of a steady error).
-    q_cutoff : float, optional
-        Zero-phase 2nd-order Butterworth Q-filter on the reference block,
-        cut-off as a fraction of the Nyquist rate (None = off).
-    max_step_voltage, max_step_reference : float, optional
-        Largest change per cycle of any preset sample (V) / reference sample
-        (m); a larger update is shortened as a whole (its direction kept).
-    fallback_ratio, fallback_floor : float
-        A cycle is *bad* when it misses (no switch, not landed, or landed only
-        after the window: the armature hovered or lifted off first), its data
-        are unusable, or it lands harder than ``max(fallback_ratio * best |V_c|
-        so far, fallback_floor)``.  Nothing is learned from it: the next input
-        is the last good cycle's input plus half the step last taken from it
+    decoupling : Decoupling
+        The law and its scaling: ``law, gain, transpose_c, rcond, check`` as
+        :func:`decoupling_law` takes them, and ``voltage_scale``: volts per
+        unit of the scaled preset block (the reference block is in metres).
+        ``'balanced'`` (default): chosen so that the scaled preset block
+        ``P_phi`` has ``balance`` times the 2-norm of ``P_yr`` (about 4.4e4 V
+        per m for the seed 000 LQR loop); then the preset shares the first
+        singular direction with the reference (about half its weight), i.e.
+        learns at the fastest rate.  ``1.0`` = SI, the paper as printed: the
+        preset's direction is ~4e-8 of ``sigma_0`` and never learns.
+        ``balance`` defaults to 1 (on the nonlinear seed 000 loop 0.1 and 10
+        learned no faster).
+    update : Update
+        What one cycle may change.  ``forgetting``: Q = ``forgetting`` I on
+        the whole update (1 = off; < 1 pulls the input back towards the
+        equilibrium each cycle and bounds what noise can accumulate, at the
+        price of a steady error).  ``q_cutoff``: zero-phase 2nd-order
+        Butterworth Q-filter on the reference block, cut-off as a fraction of
+        the Nyquist rate (None = off).  ``max_step_voltage``,
+        ``max_step_reference``: largest change per cycle of any preset sample
+        (V) / reference sample (m); a larger update is shortened as a whole
+        (its direction kept).
+    trust : TrustRegion
+        ``fallback_ratio, fallback_floor``: a cycle is *bad* when it misses (no
+        switch, not landed, or landed only after the window: the armature
+        hovered or lifted off first), its data are unusable, or it lands
+        harder than ``max(fallback_ratio * best |V_c| so far,
+        fallback_floor)``.  Nothing is learned from it: the next input is the
+        last good cycle's input plus half the step last taken from it
         (backtracking; the step scale doubles back per good cycle).
-    max_backtracks : int or None
-        After this many bad cycles the learner *settles*: it issues the softest
-        input so far (lowest |V_c|) unchanged, as long as its cycles stay good
-        and their RMS error within ``resume_ratio`` times the settled one;
-        otherwise it learns again (from half a step).  None: never settles.
-        A trust region the paper does not have: near soft landing the
-        nonlinear loop can have a land / no-land boundary the linear law keeps
-        stepping across.
-    resume_ratio : float
-        See ``max_backtracks``.
+        ``max_backtracks``: after this many bad cycles the learner *settles*:
+        it issues the softest input so far (lowest |V_c|) unchanged, as long
+        as its cycles stay good and their RMS error within ``resume_ratio``
+        times the settled one; otherwise it learns again (from half a step).
+        None: never settles.  A trust region the paper does not have: near
+        soft landing the nonlinear loop can have a land / no-land boundary the
+        linear law keeps stepping across.
     planner : callable, optional
         ``planner(y_fb, v_fb, t_fb, t) -> Y_d`` (m) at times ``t`` after the
         switch; default :class:`Eq9Planner` (Eq. (9)).
     u_pre : float, optional
         Preset voltage of the first event (default ``u_eq``).
-    flux_gain, initial_state, coil_index
-        See :func:`emv_ilc.lifted.lifted_model`.
+    lifting : Lifting
+        ``flux_gain, initial_state, coil_index`` of
+        :func:`emv_ilc.lifted.lifted_model`, and ``p_phi`` (N), optional:
+        ``p_phi`` of Eq. (21) given by the caller, e.g. "determined by
+        simulation" with :func:`emv_ilc.lifted.simulated_flux_response`;
+        default the linear closed loop's flux response.
     y_r_tail : {'seat', 'hold'}
         After the N learned reference samples: the contact point (default, so
         the loop always ends on the seat) or the last learned value held.
@@ -286,10 +301,6 @@ class ILCLearner:
         within 10 um) the armature counts as landed, so that a lift-off after
         the impact, which the linear model cannot explain, is not learned as
         a tracking error.  ``'mask'``: error zero from the impact on.
-    p_phi : array (N), optional
-        ``p_phi`` of Eq. (21) given by the caller, e.g. "determined by
-        simulation" with :func:`emv_ilc.lifted.simulated_flux_response`;
-        default the linear closed loop's flux response.
 
     Notes
     -----
@@ -303,12 +314,12 @@ class ILCLearner:
     """
 
     def __init__(self, closed_loop, sample_time, n_out, n_in, time_constant, *, y_seat, u_eq,
-                 supply, law='paper', gain=1.0, transpose_c=None, rcond=None, check='raise',
-                 voltage_scale='balanced', balance=1.0, forgetting=1.0, q_cutoff=None,
-                 max_step_voltage=None, max_step_reference=None, fallback_ratio=2.0,
-                 fallback_floor=0.1, max_backtracks=8, resume_ratio=2.0, planner=None,
-                 u_pre=None, flux_gain=1.0, initial_state=None, coil_index=2,
-                 y_r_tail='seat', after_contact='clamp', p_phi=None):
+                 supply, decoupling=None, update=None, trust=None, lifting=None, planner=None,
+                 u_pre=None, y_r_tail='seat', after_contact='clamp'):
+        dec, upd = decoupling or Decoupling(), update or Update()
+        self.trust = trust or TrustRegion()
+        lift = lifting or Lifting()
+        forgetting = upd.forgetting
         if after_contact not in ('clamp', 'mask', 'measured'):
             raise ValueError(f"after_contact must be 'clamp', 'mask' or 'measured', "
                              f"got {after_contact!r}")
@@ -327,30 +338,28 @@ class ILCLearner:
         self.planner = Eq9Planner(y_seat) if planner is None else planner
         self.y_r_tail = y_r_tail
         self.lifted = lifted_model(closed_loop, sample_time, n_out, n_in, time_constant,
-                                   flux_gain, initial_state, coil_index, p_phi)
+                                   lift.flux_gain, lift.initial_state, lift.coil_index, lift.p_phi)
         p = self.lifted.P
         n_pre = self.n_pre
+        voltage_scale = dec.voltage_scale
         if voltage_scale == 'balanced':
-            voltage_scale = balance * (np.linalg.norm(self.lifted.P_yr, 2)
-                                       / np.linalg.norm(p[:, :n_pre], 2))
+            voltage_scale = dec.balance * (np.linalg.norm(self.lifted.P_yr, 2)
+                                           / np.linalg.norm(p[:, :n_pre], 2))
         self.voltage_scale = float(voltage_scale)
         d = np.concatenate([np.full(n_pre, self.voltage_scale), np.ones(self.n_out)])
-        s_t, e_t, self.report = decoupling_law(p * d, law, gain, transpose_c, rcond, check)
+        s_t, e_t, self.report = decoupling_law(p * d, dec.law, dec.gain, dec.transpose_c,
+                                               dec.rcond, dec.check)
         s_mat = d[:, None] * s_t / d[None, :]
         e_mat = d[:, None] * e_t
         q = np.eye(self.n_in) * forgetting
-        if q_cutoff is not None:
-            q[n_pre:, n_pre:] = forgetting * _q_filter(self.n_out, q_cutoff)
+        if upd.q_cutoff is not None:
+            q[n_pre:, n_pre:] = forgetting * _q_filter(self.n_out, upd.q_cutoff)
         # per cycle: delta = (Q S - I) u + Q E e
         self._a_u = q @ s_mat - np.eye(self.n_in)
         self._a_e = q @ e_mat
         self.S, self.E, self.Q = s_mat, e_mat, q
-        self.max_step_voltage = max_step_voltage
-        self.max_step_reference = max_step_reference
-        self.fallback_ratio = float(fallback_ratio)
-        self.fallback_floor = float(fallback_floor)
-        self.max_backtracks = max_backtracks
-        self.resume_ratio = float(resume_ratio)
+        self.max_step_voltage = upd.max_step_voltage
+        self.max_step_reference = upd.max_step_reference
         self._times = np.arange(1, self.n_out + 1) * self.sample_time
         self.u_pre_initial = self.u_eq if u_pre is None else float(u_pre)
         self.reset()
@@ -444,7 +453,7 @@ class ILCLearner:
         if i_c is None or i_c >= self.n_out:
             return 'late landing'
         if c.v_c is not None and self.best_v_c is not None and abs(c.v_c) > max(
-                self.fallback_ratio * self.best_v_c, self.fallback_floor):
+                self.trust.fallback_ratio * self.best_v_c, self.trust.fallback_floor):
             return 'hard landing'
         return None
 
@@ -469,7 +478,7 @@ class ILCLearner:
             v = abs(cycle.v_c)
             self.best_v_c = v if self.best_v_c is None else min(self.best_v_c, v)
         if self._settled is not None:
-            if rms <= self.resume_ratio * self._settled:
+            if rms <= self.trust.resume_ratio * self._settled:
                 u, _, k_fb = self._good          # hold: re-issue the settled input
                 info = self._issue(u, 0.0 * u, 0.0, k_fb)
                 info.update(rms=rms, fell_back=False, reason='settled')
@@ -521,7 +530,8 @@ class ILCLearner:
             else:
                 self._backtracks += 1
                 self._beta *= 0.5
-                if self.max_backtracks is not None and self._backtracks >= self.max_backtracks:
+                limit = self.trust.max_backtracks
+                if limit is not None and self._backtracks >= limit:
                     # stop on the softest input so far
                     self._good, self._settled = self._best
                     self._beta = 0.25
