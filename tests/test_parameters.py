@@ -43,3 +43,29 @@ def test_installed_node_exits_nonzero_with_the_message(tmp_path, ros_domain):
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2
     assert "parameter 'model'" in r.stderr and 'peterson2006' in r.stderr
+
+
+_CONFIGS = ROOT / 'ros2_ws' / 'src' / 'emv_bringup' / 'config'
+
+
+@pytest.mark.parametrize('config', sorted(p.name for p in _CONFIGS.glob('*.yaml')))
+def test_a_command_line_p_outranks_the_configuration(ros_domain, config):
+    """run_testbench and the benchmarks give ``-p name:=value`` after the
+    configuration file: it must win over the node's section there (a ``/**``
+    block in the file made rcl rank a node's own section above every ``-p``;
+    benchmarks/run_all's lock-step runs then waited for a supervisor forever)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from emv_controller.controller_node import ControllerNode
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=ros_domain, args=[
+        'test', '--ros-args', '--params-file', str(_CONFIGS / config),
+        '-p', 'wait_for_supervisor:=false', '-p', 'initial_state:=open'])
+    try:
+        node = ControllerNode(context=ctx)
+        assert node.loop.params['wait_for_supervisor'] is False
+        assert node.loop.params['initial_state'] == 'open'
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

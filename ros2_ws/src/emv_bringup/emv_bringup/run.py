@@ -80,9 +80,8 @@ def node_parameters(config):
     from emv_ilc.ilc_supervisor_node import PARAMETERS as SUPERVISOR
     files = _config_file(config.model)
 
-    def params(node, overrides):     # the file's /** block, then the node's own, then ours
-        return {**files.get('/**', {}).get('ros__parameters', {}),
-                **files.get(node, {}).get('ros__parameters', {}), **overrides}
+    def params(node, overrides):
+        return dict(files.get(node, {}).get('ros__parameters', {}), **overrides)
     plant = check(params('plant_node', dict(
         {'sensor_noise': config.noise, 'seed': config.seed}, **config.plant)))
     controller = check_specs(CONTROLLER, params('controller_node', dict(

@@ -2,10 +2,9 @@
 (pure Python).  Every node declares its specs; :func:`check_specs` fails with
 a message naming the parameter and its allowed range, before anything is
 started.  ``PARAMETERS`` are plant_node's.  :data:`SHARED` declares once
-the parameters every node of a graph has alike (the bringup configurations
-set them in their ``/**`` block; the supervisor checks model and sample time
-across the nodes' ready statuses); a node takes them with its own
-description where its use differs.
+the parameters every node of a graph has alike (the supervisor checks model
+and sample time across the nodes' ready statuses); a node takes them with
+its own description where its use differs.
 """
 
 import math
