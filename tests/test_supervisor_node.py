@@ -146,9 +146,9 @@ def test_a_controller_on_another_sample_time_is_an_error_naming_both_values(ros_
     sup, stub, ex = run(ros_context, {'summary': {'model': 'hoffmann2003', 'sample_time': 2e-4}},
                         cycles=2)
     spin_until(ex, lambda: finished(sup))
-    assert sup.fault == ('stub_controller has sample_time 0.0002, ilc_supervisor has 0.0001: '
+    assert sup.failure == ('stub_controller has sample_time 0.0002, ilc_supervisor has 0.0001: '
                          'every node of the graph must have the same')
-    assert sup.status()['fault'] == sup.fault
+    assert sup.status()['fault'] == sup.failure
     end = time.monotonic() + 0.5
     while time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
@@ -159,7 +159,7 @@ def test_a_controller_on_the_same_design_starts_the_run(ros_context):
     sup, stub, ex = run(ros_context, {'summary': {'model': 'hoffmann2003', 'sample_time': 1e-4}},
                         cycles=2, dwell=0.002)
     spin_until(ex, lambda: sup.sup.done)
-    assert not sup.fault and len(stub.commands) == 2
+    assert sup.failure is None and len(stub.commands) == 2
 
 
 def test_bad_duplicate_and_missing_records_are_skipped(ros_context):

@@ -35,7 +35,7 @@ from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import SHARED, Spec, check_specs, finite, one_of
-from emv_plant.readiness import ReadyWatch, announce_ready, disagreement
+from emv_plant.readiness import AGREED, ReadyWatch, announce_ready, disagreement
 
 # the per-sample fields of an event record
 _S = EVENT_RECORD.samples
@@ -161,8 +161,8 @@ class SupervisorNode(Node):
         self._retired_instances, self._retired = set(), set()
         self._records = deque()
         self._started = False
-        #: why this run cannot start ('': nothing); it ends the run (exit code 1)
-        self.fault = ''
+        #: why this run cannot start (None: nothing); it ends the run (exit code 1)
+        self.failure = None
         self.ready = ReadyWatch(self, self._on_ready_status)
         self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
         self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
@@ -224,11 +224,10 @@ class SupervisorNode(Node):
     def _on_ready_status(self, name, instance, summary):
         details = ', '.join(f'{k} {v}' for k, v in summary.items())
         self.get_logger().info(f'{name} ready (instance {instance[:8]}): {details}')
-        p = self.params
-        text = disagreement(self.get_name(), {'model': p['model'], 'sample_time': p['sample_time']},
+        text = disagreement(self.get_name(), {key: self.params[key] for key in AGREED},
                             name, summary)
-        if text and not self.fault:
-            self.fault = text
+        if text and self.failure is None:
+            self.failure = text
             self.get_logger().error(f'{text}; not starting the run')
 
     def _on_contact(self, msg):
@@ -379,7 +378,7 @@ class SupervisorNode(Node):
         the supervisor's results, so nothing of the run is missed."""
         name = self.params['controller_node']
         instance = self.ready.instance(name)
-        if self.fault or instance is None or instance in self._retired_instances:
+        if self.failure is not None or instance is None or instance in self._retired_instances:
             return False
         gids = self._controller_endpoints()
         if gids is None:
@@ -489,7 +488,7 @@ class SupervisorNode(Node):
         sup = self.sup
         return {'cycle': sup.cycle, 'cycles': sup.cycles, 'done': sup.done,
                 'skipped': len(sup.skipped), 'rejected': dict(self.rejected),
-                'resyncs': dict(self.resyncs), 'fault': self.fault,
+                'resyncs': dict(self.resyncs), 'fault': self.failure or '',
                 'warning': f'{len(sup.skipped)} cycle(s) skipped' if sup.skipped else ''}
 
     def summary(self):
@@ -498,8 +497,8 @@ class SupervisorNode(Node):
 
 
 def finished(node):
-    """The run is over: every cycle done, or it cannot start (``node.fault``)."""
-    return node.sup.done or bool(node.fault)
+    """The run is over: every cycle done, or it cannot start (``node.failure``)."""
+    return node.sup.done or node.failure is not None
 
 
 def report_on_exit(node):
@@ -508,18 +507,12 @@ def report_on_exit(node):
     the composed process's exit report)."""
     node.flush()
     print(json.dumps({'done': node.sup.done, 'cycles': len(node.sup.results),
-                      'skipped': node.sup.skipped, 'fault': node.fault}), file=sys.stderr)
+                      'skipped': node.sup.skipped, 'fault': node.failure}), file=sys.stderr)
 
 
 def main(args=None):
-    """Entry point of the ``ilc_supervisor`` executable (exit code 1 on a fault)."""
-    faults = []
-
-    def on_exit(node):
-        report_on_exit(node)
-        faults.append(node.fault)
-    status = run_node(SupervisorNode, args, until=finished, on_exit=on_exit)
-    return 1 if any(faults) else status
+    """Entry point of the ``ilc_supervisor`` executable (exit code 1 on a failure)."""
+    return run_node(SupervisorNode, args, until=finished, on_exit=report_on_exit)
 
 
 if __name__ == '__main__':

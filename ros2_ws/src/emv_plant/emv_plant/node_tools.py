@@ -62,9 +62,7 @@ def _terminate(signum, frame):
 def run_hardware_node(cls, args=None):
     """``main()`` of a node that holds hardware (``driver_node``, ``realtime_loop``):
     SIGINT and SIGTERM unwind the spin loop, ``node.shutdown()`` runs at every
-    end, and the exit code is 1 once ``node.failure`` is set."""
-    failed = []
-
+    end, and the run stops (exit code 1) once ``node.failure`` is set."""
     def make():
         # after rclpy.init, replacing its handlers: they shut the context down under
         # the spinning executor, which may then raise instead of returning
@@ -72,12 +70,8 @@ def run_hardware_node(cls, args=None):
             signal.signal(sig, _terminate)
         return cls()
 
-    def on_exit(node):
-        node.shutdown()
-        failed.append(node.failure is not None)
-    status = run_node(make, args, until=lambda node: node.failure is not None,
-                      on_exit=on_exit)
-    return 1 if any(failed) else status
+    return run_node(make, args, until=lambda node: node.failure is not None,
+                    on_exit=lambda node: node.shutdown())
 
 
 def run_nodes(components, args=None):
@@ -89,7 +83,8 @@ def run_nodes(components, args=None):
     spun by one loop (:func:`emv_plant.lockstep.spin`: the fast lock-step
     loop, or the stock executor) until shutdown (Ctrl-C, SIGTERM) or until
     one ``until(node)`` is true; each ``on_exit(node)`` runs, in order, before
-    the nodes are destroyed.  ``until`` and ``on_exit`` may be None.
+    the nodes are destroyed.  ``until`` and ``on_exit`` may be None.  The exit
+    code is 1 when a node's ``failure`` attribute is set (not None) at the end.
     """
     rclpy.init(args=args)
     nodes = []
@@ -118,7 +113,8 @@ def run_nodes(components, args=None):
                 if on_exit is not None:
                     on_exit(node)
         finally:
+            failed = any(getattr(node, 'failure', None) is not None for node in nodes)
             for node in nodes:
                 node.destroy_node()
             rclpy.try_shutdown()
-    return 0
+    return 1 if failed else 0

@@ -9,7 +9,7 @@ is created, publishes one latched status on :data:`~emv_plant.contract.READY`
 status (:class:`ReadyWatch`).  The status carries an instance id that is new
 at every start, so a waiter can tell a restarted node from the one it served.
 The statuses also carry the design parameters the nodes of one graph must
-share (:data:`SHARED`); :func:`disagreement` names a node that differs.
+agree on (:data:`AGREED`); :func:`disagreement` names a node that differs.
 """
 
 import uuid
@@ -18,10 +18,11 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 from emv_plant.contract import READY, READY_QOS
 
-__all__ = ['ReadyWatch', 'SHARED', 'announce_ready', 'disagreement']
+__all__ = ['AGREED', 'ReadyWatch', 'announce_ready', 'disagreement']
 
-#: design parameters every node of one graph must have alike
-SHARED = ('model', 'sample_time')
+#: the shared parameters (emv_plant.parameters.SHARED) whose values every ready
+#: status of one graph must agree on
+AGREED = ('model', 'sample_time')
 
 
 def announce_ready(node, **summary):
@@ -38,8 +39,8 @@ def announce_ready(node, **summary):
 def disagreement(own_name, own, name, summary):
     """The text naming both values where node ``name``'s ready ``summary``
     (values as strings) differs from ``own`` (this node's parameters) on a
-    :data:`SHARED` parameter both carry; None where they agree."""
-    for key in SHARED:
+    :data:`AGREED` parameter both carry; None where they agree."""
+    for key in AGREED:
         if key in own and key in summary and not _same(own[key], summary[key]):
             return (f'{name} has {key} {summary[key]}, {own_name} has {own[key]}: '
                     'every node of the graph must have the same')
