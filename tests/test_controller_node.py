@@ -12,6 +12,7 @@ from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.parameters import check_specs
 from emv_plant.plant_node import PlantNode
+from emv_plant.readiness import ReadyWatch
 from test_plant_node import spin_until
 
 
@@ -54,6 +55,20 @@ def test_standalone_alternating_events_land_and_are_recorded(ros_context):
         firsts.setdefault(seat, []).append(v)
     assert len(firsts[-1.0]) >= 2 and len(firsts[1.0]) >= 2
     assert ctrl.rejected == {}
+
+
+def test_the_ready_status_reports_the_readers_each_output_has_matched(ros_context):
+    """What the supervisor's gate compares with the readers it sees."""
+    (plant, ctrl, lis), ex = graph(ros_context, controller='lqr')
+    watch = ReadyWatch(lis)
+    spin_until(ex, lambda: watch.matched('controller_node').get(EVENT_RECORD.topic) == 1)
+    extra = Node('extra', context=ros_context)
+    extra.create_subscription(Float64MultiArray, EVENT_RECORD.topic, lambda m: None, EMV_QOS)
+    ex.add_node(extra)
+    spin_until(ex, lambda: watch.matched('controller_node').get(EVENT_RECORD.topic) == 2)
+    assert watch.matched('controller_node')[VOLTAGE_COMMAND.topic] == \
+        ctrl._cmd_pub.pub.get_subscription_count() == 1           # the plant's reader
+    assert watch.matched('plant_node')[MEASUREMENT.topic] == 1     # the controller's
 
 
 def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):

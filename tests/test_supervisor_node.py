@@ -28,15 +28,16 @@ class StubController(Node):
     Between events it re-publishes the truth of the sample it waits at, as a
     lock-step plant does.  With ``late`` > 0 it subscribes and says it is ready
     only that many seconds after it started publishing (a controller still
-    designing); ``summary``: further items of its ready status.  ``misbehave``: cycle -> 'silent' (no record), 'twice',
+    designing); ``summary``: further items of its ready status; ``outputs``:
+    the writers whose matches it reports (readiness).  ``misbehave``: cycle -> 'silent' (no record), 'twice',
     'bad_shape', or 'restart' (no record; the plant is dead for
     ``RESTART_GAP`` s, then a new one waits at sample 0, valve closed)."""
 
     RESTART_GAP = 0.8
 
-    def __init__(self, context, misbehave=None, late=0.0, summary=None):
+    def __init__(self, context, misbehave=None, late=0.0, summary=None, outputs=None):
         super().__init__('stub_controller', context=context)
-        self.summary = summary or {}
+        self.summary, self.outputs = summary or {}, outputs
         self.commands, self.feedforwards, self.metrics = [], [], []
         self.misbehave = misbehave or {}
         self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
@@ -68,7 +69,7 @@ class StubController(Node):
         self.create_subscription(Float64MultiArray, CYCLE_METRICS.topic,
                                  lambda m: self.metrics.append(CYCLE_METRICS.unpack(m, False)),
                                  EMV_QOS)
-        announce_ready(self, controller='stub', **self.summary)
+        announce_ready(self, self.outputs, controller='stub', **self.summary)
 
     def on_cmd(self, msg):
         cycle, event, n0 = VALVE_COMMAND.unpack(msg)
@@ -137,6 +138,37 @@ def test_the_first_event_waits_for_the_controllers_ready_status(ros_context):
     ex.add_node(recorder)
     spin_until(ex, lambda: sup.sup.done)
     assert [c[:2] for c in stub.commands] == [(0.0, -1.0), (1.0, 1.0)]
+    assert [r['cycle'] for r in sup.sup.results] == [0, 1] and not sup.sup.skipped
+
+
+class Writer:
+    """Stands in for a controller's record writer: the test sets its matches."""
+
+    topic_name = EVENT_RECORD.topic
+
+    def __init__(self, matched):
+        self.matched = matched
+
+    def get_subscription_count(self):
+        return self.matched
+
+
+def test_the_first_event_waits_until_the_controllers_writer_matched_the_recorder(ros_context):
+    """The supervisor saw the recorder's reader of /emv/event_record before the
+    controller's writer had matched it, and cycle 0's record missed the bag (a
+    fresh-clone CI run under load): a VOLATILE writer sends nothing to a reader
+    it has not matched.  The controller reports its matches; the gate waits."""
+    recorder = Node('recorder', context=ros_context)
+    recorder.create_subscription(Float64MultiArray, EVENT_RECORD.topic, lambda m: None, EMV_QOS)
+    writer = Writer(1)                      # the supervisor's reader only
+    sup, stub, ex = run(ros_context, {'outputs': [writer]}, cycles=2,
+                        dwell=0.002)
+    ex.add_node(recorder)
+    for _ in range(40):                     # 2 s: everything else is ready long before
+        ex.spin_once(timeout_sec=0.05)
+    assert not stub.commands
+    writer.matched = 2
+    spin_until(ex, lambda: sup.sup.done)
     assert [r['cycle'] for r in sup.sup.results] == [0, 1] and not sup.sup.skipped
 
 

@@ -68,7 +68,7 @@ class ControllerNode(Node):
         wall_timer(self, p['measurement_timeout'] / 2.0, self._on_watchdog)
         self.diagnostics = attach_diagnostics(self, self.status)
         self.get_logger().info(self.loop.describe())
-        announce_ready(self, **self.loop.ready_summary())
+        announce_ready(self, (self._cmd_pub.pub, self._rec_pub), **self.loop.ready_summary())
 
     @property
     def events(self):

@@ -121,7 +121,8 @@ class RealtimeLoopNode(Node):
         self.get_logger().info(
             f"{loop_p['hardware']} at T = {inner_p['sample_time']} s, one loop: "
             f'{self.loop.describe()}; {"guarded" if link else "no guard"}')
-        announce_ready(self, hardware=loop_p['hardware'], **self.loop.ready_summary())
+        announce_ready(self, (self._rec_pub,), hardware=loop_p['hardware'],
+                       **self.loop.ready_summary())
         self._publisher.start()
         self._thread.start()
 

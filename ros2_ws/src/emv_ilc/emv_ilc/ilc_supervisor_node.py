@@ -21,6 +21,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import DurabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
 from emv_controller import inner_loop
@@ -35,7 +36,7 @@ from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
 from emv_plant.node_tools import declare_specs, run_node, wall_timer
 from emv_plant.parameters import SHARED, Spec, check_specs, finite, one_of
-from emv_plant.readiness import AGREED, ReadyWatch, announce_ready, disagreement
+from emv_plant.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
 
 # the per-sample fields of an event record
 _S = EVENT_RECORD.samples
@@ -222,7 +223,7 @@ class SupervisorNode(Node):
                                   throttle_duration_sec=1.0)
 
     def _on_ready_status(self, name, instance, summary):
-        details = ', '.join(f'{k} {v}' for k, v in summary.items())
+        details = ', '.join(f'{k} {v}' for k, v in summary.items() if not k.startswith(MATCHED))
         self.get_logger().info(f'{name} ready (instance {instance[:8]}): {details}')
         text = disagreement(self.get_name(), {key: self.params[key] for key in AGREED},
                             name, summary)
@@ -375,7 +376,8 @@ class SupervisorNode(Node):
         said it is ready (a new instance after a restart) and its own endpoints
         are matched, the plant's data flows, and (if named) the recorder is
         ready and subscribed to every topic and the ``wait_for_subscribers`` to
-        the supervisor's results, so nothing of the run is missed."""
+        the supervisor's results, and every writer has matched the readers this
+        node sees (:meth:`_unmatched`), so nothing of the run is missed."""
         name = self.params['controller_node']
         instance = self.ready.instance(name)
         if self.failure is not None or instance is None or instance in self._retired_instances:
@@ -399,6 +401,12 @@ class SupervisorNode(Node):
         if not all(self._subscribed(name, topic) for name in names
                    for topic in (CYCLE_METRICS.topic, FEEDFORWARD.topic)):
             return False
+        unmatched = self._unmatched(name)
+        if unmatched:
+            # said only when the wait lasts (a match takes milliseconds)
+            self.get_logger().warning(f'waiting: {unmatched}', throttle_duration_sec=5.0,
+                                      skip_first=True)
+            return False
         self._serving = (instance, gids)
         self.get_logger().info(f'{name} (instance {instance[:8]}) and the graph are ready: '
                                f'starting at cycle {self.sup.cycle}')
@@ -416,6 +424,24 @@ class SupervisorNode(Node):
                 return None
             gids |= mine
         return frozenset(gids)
+
+    def _unmatched(self, controller):
+        """'' once every reader this node sees is matched by the writer that
+        feeds it: its own, and those the controller and the plant report
+        (emv_plant.readiness); else the first that is not, in words."""
+        counts = [(self.get_name(), pub.topic_name, pub.get_subscription_count())
+                  for pub in (self._valve, self._ff, self._metrics)]
+        counts += [(name, topic, n) for name in (controller, self.params['plant_node'])
+                   for topic, n in self.ready.matched(name).items()]
+        for name, topic, n in counts:
+            if n < (readers := self._readers(topic)):
+                return f"{topic} has {readers} readers, {name}'s writer matched {n}"
+        return ''
+
+    def _readers(self, topic):
+        # a TRANSIENT_LOCAL reader never matches a VOLATILE writer (CONTRACT.md)
+        return sum(i.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+                   for i in self.get_subscriptions_info_by_topic(topic))
 
     def _subscribed(self, node_name, topic):
         return any(info.node_name == node_name

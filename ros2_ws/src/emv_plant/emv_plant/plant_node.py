@@ -66,7 +66,8 @@ class PlantNode(Node):
             f"{self.params['mode']}, T = {self.params['sample_time']} s, supply "
             f"{self.params['supply_voltage']} V, initial {self.params['initial_state']}")
         self._publish_sample()
-        announce_ready(self, model=self.params['model'], sample_time=self.params['sample_time'],
+        announce_ready(self, (self._meas_pub.pub, self._truth_pub.pub, self._contact_pub.pub),
+                       model=self.params['model'], sample_time=self.params['sample_time'],
                        mode=self.params['mode'], supply_voltage=self.params['supply_voltage'],
                        sensor_noise=self.params['sensor_noise'],
                        resistance_drift=self.params['resistance_drift'],
