@@ -37,6 +37,10 @@ usage: scripts/run_testbench.sh [options]
   --sample-time S       with --driver or --realtime: the sample period (default 0.002 s)
   --composed            plant, controller and supervisor in one process (emv_bringup's
                         composed executable: one loop, same results); simulator only
+  --live                a live view for Foxglove: each event, its samples and the cycle
+                        figures on ws://127.0.0.1:8765 (docs/live_view.md); the first
+                        event waits for it
+  --live-port P         the live view on port P (implies --live)
   -h, --help            this text
 Writes DIR/bag (rosbag2, MCAP), DIR/summary.json, DIR/cycles.csv, DIR/*.png, DIR/logs/.
 EOF
@@ -44,7 +48,8 @@ EOF
 
 fake_summary="" cycles=40 controller=lqr model=hoffmann2003 ilc=true ramp=0.0 ramp_max=20.0 sign=1.0 noise=false out=""
 driver=false fake=false sysfs_root="" sample_time=0.002 composed=false drift=0 realtime=false
-plant_args=()
+live=false live_port=8765
+plant_args=() sup_args=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --cycles) cycles=$2; shift 2;;
@@ -62,6 +67,8 @@ while [ $# -gt 0 ]; do
     --driver) driver=true; shift;;
     --composed) composed=true; shift;;
     --realtime) realtime=true; shift;;
+    --live) live=true; shift;;
+    --live-port) live=true; live_port=$2; shift 2;;
     --fake-device) fake=true; shift;;
     --sysfs-root) sysfs_root=$2; shift 2;;
     --sample-time) sample_time=$2; shift 2;;
@@ -75,6 +82,7 @@ while [ $# -gt 0 ]; do
     *) echo "run_testbench: unknown option $1" >&2; usage >&2; exit 2;;
   esac
 done
+case "$live_port" in ''|*[!0-9]*) echo "run_testbench: --live-port takes a port number" >&2; exit 2;; esac
 case "$cycles" in ''|*[!0-9]*) echo "run_testbench: --cycles takes a positive integer" >&2; exit 2;; esac
 case "$ramp" in ''|*[!0-9.]*) echo "run_testbench: --gas-force-ramp takes newtons >= 0" >&2; exit 2;; esac
 [[ "$ramp" == *.* ]] || ramp="$ramp.0"
@@ -141,13 +149,19 @@ trap on_signal INT TERM
 echo "run_testbench: $cycles cycles, $controller on $model, ILC $ilc, gas ramp $ramp N/10 openings up to $ramp_max N" \
      "(sign $sign), noise $noise, ROS_DOMAIN_ID $ROS_DOMAIN_ID -> $out"
 start recorder emv_bringup recorder_node --ros-args -p "output:=$out/bag"
-sleep 1 || true   # the recorder discovers the topics as they appear; give it a head start
 plant=plant timing=() watched=(plant controller recorder)
+if [ $live = true ]; then
+  start live emv_bringup live_view --ros-args -p "port:=$live_port"
+  sup_args+=(-p wait_for_subscribers:=live_view)
+  echo "run_testbench: live view on ws://127.0.0.1:$live_port (Foxglove: Open connection," \
+       "Foxglove WebSocket; layout docs/foxglove_layout.json)"
+fi
+sleep 1 || true   # the recorder discovers the topics as they appear; give it a head start
 if [ $composed = true ]; then   # one process, logged as the supervisor (it ends the run)
   watched=(recorder)
   start supervisor emv_bringup composed --ros-args --params-file "$config" \
     -p "sensor_noise:=$noise" "${plant_args[@]}" -p "controller:=$controller" -p "cycles:=$cycles" -p "ilc:=$ilc" \
-    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder "${sup_args[@]}"
 elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: hardware + controller
   plant=loop
   timing=(-p "sample_time:=$sample_time")
@@ -191,7 +205,7 @@ fi
 if [ $plant = loop ]; then   # the loop is the controller; the supervisor waits for its status
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" "${timing[@]}" \
     -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" -p controller_node:=realtime_loop \
-    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder \
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder "${sup_args[@]}" \
     -p "plant_truth:=$realtime" -p measurement_seats:=false -p truth_lag_wait:=1.0
   watched=(loop recorder)
 fi
@@ -200,8 +214,10 @@ if [ $composed = false ] && [ $plant = plant ]; then   # lock-step: plant and co
     -p "controller:=$controller"
   start supervisor emv_ilc ilc_supervisor --ros-args --params-file "$config" \
     -p "cycles:=$cycles" -p "controller:=$controller" -p "ilc:=$ilc" \
-    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder
+    -p "gas_force_step:=$ramp" -p "gas_force_max:=$ramp_max" -p "gas_force_sign:=$sign" -p wait_for_recorder:=recorder "${sup_args[@]}"
 fi
+
+[ $live = false ] || watched+=(live)
 
 # no errexit while monitoring: a Ctrl-C also interrupts whatever the loop runs
 # (sleep, grep), and the trap, not that exit status, decides what happens

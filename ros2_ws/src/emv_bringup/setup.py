@@ -25,6 +25,7 @@ setup(
         'compare = emv_bringup.compare:main',
         'composed = emv_bringup.composed:main',
         'fault_drill = emv_bringup.fault_drill:main',
+        'live_view = emv_bringup.live_node:main',
         'bag_recover = emv_bringup.recover:main',
         'recorder_node = emv_bringup.recorder_node:main',
         'replay = emv_bringup.replay:main',

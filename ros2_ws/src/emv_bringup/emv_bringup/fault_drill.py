@@ -183,11 +183,19 @@ class Graph:
         self.wait(lambda: len(self.monitor.metrics) >= n, timeout, f'{n} cycle metrics')
 
     def finish(self, timeout=120.0):
-        """Wait for the supervisor to end; its exit report ``{done, cycles, skipped}``."""
+        """Wait for the supervisor to end; its exit report ``{done, cycles, skipped}``.
+        Raises TimeoutError quoting the end of its log (the drill's folder is
+        gone with the test's)."""
         proc = self.procs['supervisor']
-        proc.wait(timeout)
         k = self._starts['supervisor']
-        lines = (self.out / 'logs' / f'supervisor-{k}.log').read_text().splitlines()
+        log = self.out / 'logs' / f'supervisor-{k}.log'
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            tail = ' | '.join(log.read_text().splitlines()[-4:])
+            raise TimeoutError(f'the supervisor (start {k}) still runs after {timeout} s; '
+                               f'its log ends: {tail}') from None
+        lines = log.read_text().splitlines()
         report = next((json.loads(x) for x in reversed(lines) if x.startswith('{')), None)
         return dict(report or {}, returncode=proc.returncode)
 
