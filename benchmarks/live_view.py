@@ -23,7 +23,7 @@ import tempfile
 import time
 
 import run_all
-from plant_loop import INSTALL, ROOT, read_log, stop_process
+from processes import INSTALL, ROOT, read_log, stop_process
 
 LIVE_VIEW = os.path.join(INSTALL, 'emv_bringup', 'lib', 'emv_bringup', 'live_view')
 TARGET_SLOWDOWN = 0.05

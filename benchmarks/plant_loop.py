@@ -74,7 +74,6 @@ SIGTERM; on Linux they also get SIGINT should this process die
 
 import argparse
 import ast
-import ctypes
 import json
 import math
 import os
@@ -90,9 +89,9 @@ import time
 from emv_plant.models import MODELS
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
+from processes import (INSTALL, ROOT, OtherLoad, cpu_s, percentile, read_log, start_process,
+                       stop_process)
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-INSTALL = os.path.join(ROOT, 'ros2_ws', 'install')
 PLANT_NODE = os.path.join(INSTALL, 'emv_plant', 'lib', 'emv_plant', 'plant_node')
 OPEN_LOOP_NODE = os.path.join(INSTALL, 'emv_controller', 'lib', 'emv_controller',
                               'open_loop_node')
@@ -197,47 +196,6 @@ def bench_plant_work(samples, repeats):
 
 # -- 2. lock-step through ROS --------------------------------------------------
 
-try:   # loaded here, not in the forked child (no dlopen between fork and exec)
-    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith('linux') else None
-except (OSError, AttributeError):
-    _PRCTL = None
-
-
-def _pdeathsig():
-    """In the child: get SIGINT if the benchmark process dies (PR_SET_PDEATHSIG)."""
-    _PRCTL(1, signal.SIGINT)
-
-
-def start_process(cmd, env, log):
-    return subprocess.Popen(cmd, env=env, cwd=ROOT, stdin=subprocess.DEVNULL, stdout=log,
-                            stderr=subprocess.STDOUT,
-                            preexec_fn=_pdeathsig if _PRCTL is not None else None)
-
-
-def stop_process(proc, timeout=10.0):
-    """SIGINT, wait; escalate only if the process does not exit.  Returns its code."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                proc.wait(3.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-    return proc.returncode
-
-
-def read_log(log):
-    log.flush()
-    log.seek(0)
-    return log.read().decode(errors='replace')
-
-
 def _plant_status(text):
     """The dict of plant_node's shutdown line 'plant_node status: {...}', or None."""
     for line in reversed(text.splitlines()):
@@ -247,53 +205,6 @@ def _plant_status(text):
             except (ValueError, SyntaxError):
                 return None
     return None
-
-
-def percentile(sorted_xs, q):
-    if not sorted_xs:
-        return math.nan
-    i = min(len(sorted_xs) - 1, max(0, math.ceil(q / 100.0 * len(sorted_xs)) - 1))
-    return sorted_xs[i]
-
-
-def _cpu_s(pid):
-    """User + system CPU time (s) of process ``pid`` so far (Linux), or NaN."""
-    try:
-        with open(f'/proc/{pid}/stat') as f:
-            fields = f.read().rsplit(')', 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    except (OSError, IndexError, ValueError):
-        return math.nan
-
-
-def _machine_busy_s():
-    """CPU seconds all processes of the machine used so far (/proc/stat), or NaN."""
-    try:
-        with open('/proc/stat') as f:
-            ticks = [int(x) for x in f.readline().split()[1:8]]
-    except (OSError, ValueError):
-        return math.nan
-    user, nice, system, _idle, _iowait, irq, softirq = ticks
-    return (user + nice + system + irq + softirq) / os.sysconf('SC_CLK_TCK')
-
-
-class OtherLoad:
-    """Share of the machine's CPU that processes other than ours used meanwhile."""
-
-    def __init__(self, pids=()):
-        self.pids = list(pids)
-        self._t = time.monotonic()
-        self._busy = _machine_busy_s()
-        self._ours = self._ours_s()
-
-    def _ours_s(self):
-        return time.process_time() + sum(_cpu_s(pid) for pid in self.pids)
-
-    def share(self):
-        """Other processes' CPU / (wall time x CPUs) since construction, 0..1."""
-        wall = time.monotonic() - self._t
-        other = (_machine_busy_s() - self._busy) - (self._ours_s() - self._ours)
-        return max(0.0, other / (wall * (os.cpu_count() or 1))) if wall > 0 else math.nan
 
 
 class Probe:
@@ -377,7 +288,7 @@ def _lockstep_window(probe, procs, samples, warmup, probe_interval, period_sampl
     margin = max(500, samples // 20)
     out = {}
     points = probe.collect(warmup, max(1.0, deadline - time.monotonic()))[:1]
-    cpu0 = {name: _cpu_s(p.pid) for name, p in procs.items()}
+    cpu0 = {name: cpu_s(p.pid) for name, p in procs.items()}
     other = OtherLoad([p.pid for p in procs.values()])
     # probes about every probe_interval s while the run has samples left
     # (the first gap is short, to estimate the rate)
@@ -394,7 +305,7 @@ def _lockstep_window(probe, procs, samples, warmup, probe_interval, period_sampl
         points.append(probe.collect(points[-1][0] + 1, 30.0)[0])
         (n0, t0), (n1, t1) = points[-2], points[-1]
         rate = (n1 - n0) / (t1 - t0)
-    cpu1 = {name: _cpu_s(p.pid) for name, p in procs.items()}
+    cpu1 = {name: cpu_s(p.pid) for name, p in procs.items()}
     out['other_cpu_share'] = other.share()
     (n0, t0), (n1, t1) = points[0], points[-1]
     rates = [(b[0] - a[0]) / (b[1] - a[1]) for a, b in zip(points, points[1:])]
@@ -564,7 +475,7 @@ def report(inproc, work, ros):
     return '\n'.join(lines)
 
 
-def _git_revision():
+def git_revision():
     """``HEAD`` of the checkout, with ``-dirty`` when ros2_ws/src has changes."""
     try:
         head = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=ROOT, capture_output=True,
@@ -620,7 +531,7 @@ def main(argv=None):
         print('WARNING: other work ran on the machine during the benchmark: '
               'the figures are low and noisy')
     figures = {'in_process': inproc, 'plant_work_no_ros': work, 'ros_lockstep': ros,
-               'elapsed_s': time.monotonic() - started, 'git': _git_revision(),
+               'elapsed_s': time.monotonic() - started, 'git': git_revision(),
                'machine': {'cpus': cpus, 'python': platform.python_version(),
                            'platform': platform.platform(),
                            'loadavg_1min_start': load_start, 'loadavg_1min_end': load_end,

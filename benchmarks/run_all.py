@@ -60,8 +60,9 @@ for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
 import controller_cost  # noqa: E402
 import ilc_update  # noqa: E402
 import plant_loop  # noqa: E402
-from plant_loop import (INSTALL, OPEN_LOOP_NODE, PLANT_NODE, ROOT,  # noqa: E402
-                        OtherLoad, Probe, percentile, read_log, start_process, stop_process)
+from plant_loop import OPEN_LOOP_NODE, PLANT_NODE, Probe  # noqa: E402
+from processes import (INSTALL, ROOT, OtherLoad, percentile, read_log,  # noqa: E402
+                       start_process, stop_process)
 
 CONFIG = os.path.join(INSTALL, 'emv_bringup', 'share', 'emv_bringup', 'config',
                       'hoffmann2003.yaml')
@@ -446,7 +447,7 @@ def main(argv=None):
     started = time.monotonic()
     other = _OthersLoad()
     r = {'machine': {'cpus': os.cpu_count(), 'loadavg_start': os.getloadavg()[0],
-                     'git': plant_loop._git_revision()}}
+                     'git': plant_loop.git_revision()}}
     from emv_plant import lockstep
     r['machine']['transport'] = 'fast' if lockstep.fast else 'stock'
     print('no-ROS ceiling ...', file=sys.stderr)

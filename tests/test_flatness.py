@@ -25,7 +25,8 @@ from scipy.special import lambertw
 
 from emv_controller.base import Feedforward, Sample
 from emv_controller.closed_loop import simulate_event
-from emv_controller.flatness import PAPER_GAINS, FlatMap, FlatnessController, design_trajectory
+from emv_controller.flat_trajectory import FlatMap, design_trajectory
+from emv_controller.flatness import PAPER_GAINS, FlatnessController
 from emv_plant.models import make_model
 from emv_plant.simulator import Simulator
 

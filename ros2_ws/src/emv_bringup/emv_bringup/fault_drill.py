@@ -38,6 +38,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
+from emv_bringup.load import Load
 from emv_controller.base import PHASES
 from emv_plant import domains
 from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
@@ -522,23 +523,6 @@ def run_scenario(name, out, domain, cycles=10):
         return Result(name, 'FAILED', '?', None, str(err), [str(err)])
     finally:
         graph.close()
-
-
-class Load:
-    """``n`` busy processes (a spinning Python each) while the context is open."""
-
-    def __init__(self, n):
-        self.n, self.procs = int(n), []
-
-    def __enter__(self):
-        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
-                      for _ in range(self.n)]
-        return self
-
-    def __exit__(self, *exc):
-        for proc in self.procs:
-            proc.kill()
-            proc.wait()
 
 
 def table(runs, load=0):

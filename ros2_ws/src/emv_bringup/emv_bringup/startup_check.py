@@ -18,7 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from emv_bringup.fault_drill import Load
+from emv_bringup.load import Load
 
 #: each built-in on a model of its paper; the ILC runs where seed 000's design exists
 CASES = {'lqr': ('hoffmann2003', True), 'posflux': ('peterson2006', True),

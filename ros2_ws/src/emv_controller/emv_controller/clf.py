@@ -214,7 +214,13 @@ class SontagController(EventController):
         self._flux_states = model.state_names[2].startswith('phi')
         self._n = len(model.state_names)
 
-        # -- Eqs. (8)-(12): linearisation (acting coil's frame) and the LQ-CLF
+        self._design_clf(q)
+        self._design_observer(observer_poles)
+        self.start()
+
+    def _design_clf(self, q):
+        """Eqs. (8)-(12): linearisation (acting coil's frame) and the LQ-CLF."""
+        model, ys = self.model, self.model.y_seat
         lin = linearise_at_contact(model, self.sign * self.y_design)
         if abs(lin.u0) > self.supply:
             raise ValueError(f'{model.name}: holding y = {self.y_design} m needs '
@@ -245,7 +251,9 @@ class SontagController(EventController):
             n = np.zeros(4)
         self.N_x, self.N_u = tuple(float(v) for v in n[:3]), float(n[3])
 
-        # -- Sec. VII observer: e' = (A_r - C_r [1 0]) e (printed with +, a misprint)
+    def _design_observer(self, observer_poles):
+        """Sec. VII observer: e' = (A_r - C_r [1 0]) e (printed with +, a misprint)."""
+        model, lin = self.model, self.lin
         # A_r: spring and damper only (the forces come from the measured coils)
         self.A_r = np.zeros((2, 2))
         for j, h in enumerate((1e-7, 1e-4)):
@@ -270,7 +278,6 @@ class SontagController(EventController):
         obs = control.sample_system(obs, self.sample_time, method='foh')
         self._obs_abcd = tuple(float_rows(mat) for mat in (obs.A, obs.B, obs.C, obs.D))
         self._a0 = model.acceleration([lin.y0, 0.0] + [0.0] * (self._n - 2), 0.0, 0.0, 0.0)
-        self.start()
 
     def _check_symmetric(self):
         m = self.model

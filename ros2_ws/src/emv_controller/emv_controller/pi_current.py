@@ -34,7 +34,8 @@ Eq. (1) (``chung2007``).
 
 import math
 
-from emv_controller.flatness import DURATION, EndControl
+from emv_controller.flat_trajectory import DURATION
+from emv_controller.flatness import EndControl
 
 __all__ = ['PICurrentController']
 
