@@ -75,9 +75,10 @@ def main(argv=None):
               f"samples/s   client got {got}")
     a, b = statistics.median(alone), statistics.median(beside)
     slowdown = 1.0 - b / a
+    verdict = 'met' if slowdown <= TARGET_SLOWDOWN else 'MISSED'
     print(f'\nlock-step loop, median of {args.runs}: alone {a:.0f} samples/s (reference), '
           f'beside the live view {b:.0f} samples/s: slowdown {100 * slowdown:+.1f} % '
-          f"(target <= {100 * TARGET_SLOWDOWN:.0f} %: {'met' if slowdown <= TARGET_SLOWDOWN else 'MISSED'})")
+          f'(target <= {100 * TARGET_SLOWDOWN:.0f} %: {verdict})')
     for p in problems:
         print('PROBLEM:', p)
     return 1 if problems else 0

@@ -34,7 +34,7 @@ def _same(live, wire):
 
 def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
     live = LiveNode(context=ros_context, parameter_overrides=[
-        Parameter('port', value=0), Parameter('stride', value=1)])
+        Parameter('port', value=0), Parameter('stride', value=1), Parameter('max_rate', value=1e3)])
     client = LiveClient(live.view.port)
     records = []
     listener = Node('listener', context=ros_context)
@@ -55,6 +55,7 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
         records = [EVENT_RECORD.unpack(m) for m in records]
         bad = EVENT_RECORD.pack(*records[0])
         bad.layout.dim[1].label = 'k,n,t'
+        time.sleep(0.01)                     # not skipped: 1 ms after the last event at most
         listener.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS).publish(bad)
         rows = sum(len(r) for _, r in records)
         spin_until(ex, lambda: live.rejected == 1 and
@@ -80,6 +81,23 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
     assert all(_same(cycle[name], x) for name, x in zip(CYCLE_METRICS.fields, figures))
     assert cycle['contact_velocity'] is None                       # NaN: none
     assert live.status()['rejected'] == 1
+
+
+def test_events_sooner_than_max_rate_are_skipped_unread(ros_context):
+    live = LiveNode(context=ros_context, parameter_overrides=[
+        Parameter('port', value=0), Parameter('max_rate', value=1e-3)])
+    writer = Node('writer', context=ros_context)
+    pub = writer.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
+    ex = SingleThreadedExecutor(context=ros_context)
+    for n in (live, writer):
+        ex.add_node(n)
+    spin_until(ex, lambda: pub.get_subscription_count() == 1)
+    row = (0.0,) * len(EVENT_RECORD.samples.fields)
+    for cycle in range(3):
+        pub.publish(EVENT_RECORD.pack((cycle,) + (0.0,) * 8, [row]))
+    spin_until(ex, lambda: live.skipped == 2)
+    assert live.view.sent['/live/event'] == 1 and live.status()['skipped_events'] == 2
+    live.destroy_node()
 
 
 def test_the_shipped_layout_is_the_generated_one_and_plots_existing_fields():

@@ -9,7 +9,9 @@ Foxglove app: *Open connection*, *Foxglove WebSocket*, ``ws://HOST:PORT``
 Run: ``ros2 run emv_bringup live_view --ros-args -p port:=8765``.
 """
 
+import math
 import sys
+import time
 
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
@@ -18,7 +20,7 @@ from emv_bringup.live_view import LiveView
 from emv_plant.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError
 from emv_plant.diagnostics import attach_diagnostics
 from emv_plant.node_tools import declare_specs, run_node
-from emv_plant.parameters import ParameterError, Spec, check_specs
+from emv_plant.parameters import ParameterError, Spec, check_specs, finite
 
 __all__ = ['LiveNode', 'PARAMETERS', 'main']
 
@@ -29,6 +31,9 @@ PARAMETERS = (
          lambda x: type(x) is int and 0 <= x <= 65535, 'WebSocket port'),
     Spec('stride', 4, 'integer in [1, 1000]', lambda x: type(x) is int and 1 <= x <= 1000,
          'every stride-th sample of each event goes on /live/samples'),
+    Spec('max_rate', 10.0, '(0, 1000] events/s', finite(0.0, 1000.0, lo_open=True),
+         'events shown per second at most (a person reads no more; the bag has every '
+         'one): a record that comes sooner is skipped unread'),
 )
 
 
@@ -43,11 +48,13 @@ class LiveNode(Node):
         except RuntimeError as err:      # address in use, not of this machine
             raise ParameterError(f"parameters 'host' = {p['host']!r}, 'port' = {p['port']}: "
                                  f'no WebSocket server there ({err})') from err
-        self.rejected = 0
+        self.rejected = self.skipped = 0
+        self._period = 1.0 / p['max_rate']
+        self._last_event = -math.inf
         # each topic's unpack gives the arguments of its LiveView call (a cycle's
         # figures are NaN where there are none, e.g. no contact velocity on a miss)
         for topic, unpack, take in (
-                (EVENT_RECORD.topic, EVENT_RECORD.unpack, self.view.event),
+                (EVENT_RECORD.topic, EVENT_RECORD.unpack, self._event),
                 (FEEDFORWARD.topic, FEEDFORWARD.unpack, self.view.feedforward),
                 (CYCLE_METRICS.topic, lambda m: (CYCLE_METRICS.unpack(m, finite=False),),
                  self.view.metrics)):
@@ -57,7 +64,15 @@ class LiveNode(Node):
         self.get_logger().info(f"live view on ws://{p['host']}:{self.view.port} "
                                '(Foxglove: Open connection, Foxglove WebSocket)')
 
+    def _event(self, header, rows):
+        self.view.event(header, rows)
+        self._last_event = time.monotonic()
+
     def _on(self, unpack, take, msg):
+        if take == self._event and time.monotonic() - self._last_event < self._period:
+            # the unpacking (and checking) is most of a record's cost: not for a skipped one
+            self.skipped += 1
+            return
         try:
             args = unpack(msg)
         except FieldError as err:
@@ -69,11 +84,13 @@ class LiveNode(Node):
 
     def status(self):
         """Counters for /diagnostics."""
-        return {'port': self.view.port, 'sent': dict(self.view.sent), 'rejected': self.rejected}
+        return {'port': self.view.port, 'sent': dict(self.view.sent), 'rejected': self.rejected,
+                'skipped_events': self.skipped}
 
     def destroy_node(self):
         self.view.close()
-        text = f'live view closed: sent {self.view.sent}, rejected {self.rejected}'
+        text = (f'live view closed: sent {self.view.sent}, {self.skipped} events skipped '
+                f'(max_rate), {self.rejected} messages rejected')
         if self.context.ok():
             self.get_logger().info(text)
         else:
