@@ -216,7 +216,7 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
-        from emv_plant.contract import PLANT_TRUTH
+        from emv_common.contract import PLANT_TRUTH
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id,

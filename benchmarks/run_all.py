@@ -171,7 +171,7 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
         # the probe first, so it has matched before the first event (a composed
         # run is over in seconds); no preexec_fn in a process with DDS threads
         probe = Probe(domain, procs)
-        from emv_plant.contract import EMV_QOS, EVENT_RECORD
+        from emv_common.contract import EMV_QOS, EVENT_RECORD
         from std_msgs.msg import Float64MultiArray
         records = []
         i_n = EVENT_RECORD.samples.fields.index('n')
@@ -273,8 +273,8 @@ def recorder_trial(domain, rate, seconds=2.0):
     import rclpy
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
-    from emv_plant import lockstep
-    from emv_plant.contract import EMV_QOS, MEASUREMENT, PLANT_TRUTH, VOLTAGE_COMMAND
+    from emv_common import lockstep
+    from emv_common.contract import EMV_QOS, MEASUREMENT, PLANT_TRUTH, VOLTAGE_COMMAND
     bag = tempfile.mkdtemp(prefix='emv_rec_bench_')
     shutil.rmtree(bag)
     log = tempfile.TemporaryFile()
@@ -448,7 +448,7 @@ def main(argv=None):
     other = _OthersLoad()
     r = {'machine': {'cpus': os.cpu_count(), 'loadavg_start': os.getloadavg()[0],
                      'git': plant_loop.git_revision()}}
-    from emv_plant import lockstep
+    from emv_common import lockstep
     r['machine']['transport'] = 'fast' if lockstep.fast else 'stock'
     print('no-ROS ceiling ...', file=sys.stderr)
     r['ceiling'] = no_ros_loop(args.cycles, 1e-4, 1 if args.quick else 3)

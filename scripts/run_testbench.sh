@@ -114,7 +114,7 @@ out=${out:-$root/out/run-$(date +%Y%m%d-%H%M%S)}
 if [ -e "$out/bag" ]; then echo "run_testbench: $out/bag exists; choose another --out" >&2; exit 2; fi
 mkdir -p "$out/logs"
 # a domain id no concurrent or recent run on this host uses, held while this script runs
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(python -m emv_plant.domains claim --pid $$)}
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(python -m emv_common.domains claim --pid $$)}
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 
 declare -A pids

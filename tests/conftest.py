@@ -6,7 +6,7 @@ a participant an earlier test of this run left behind.  Two things give that:
 * ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (set here for this process and
   every child it starts): discovery never leaves the host, so a run on
   another machine of the network is invisible.
-* Domain ids from :mod:`emv_plant.domains`: each test claims an id that no
+* Domain ids from :mod:`emv_common.domains`: each test claims an id that no
   concurrent run on this host holds and that nobody gave back in the last
   30 s.  A random id, as before, was reused by a run started shortly after
   another one, whose SIGKILLed nodes stay in discovery until their lease
@@ -27,7 +27,7 @@ import signal
 
 import pytest
 
-from emv_plant import domains
+from emv_common import domains
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:

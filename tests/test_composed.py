@@ -12,7 +12,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emv_plant.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
+from emv_common.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND, VOLTAGE_COMMAND)
 
 SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'

@@ -1,24 +1,28 @@
-"""The wire contract's layouts serve the ROS-free cores without ROS."""
+"""The wire contract's layouts serve the ROS-free cores without ROS, and ROS
+is imported only where the graph meets the wire."""
 
+import ast
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
 
-from emv_plant import contract
+from emv_common import contract
 
+_ROS = {'rclpy', 'std_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces',
+        'rcl_interfaces'}
 # a process in which rclpy and the message packages cannot be imported, as in a
 # venv without them
-_WITHOUT_ROS = textwrap.dedent('''
+_WITHOUT_ROS = textwrap.dedent(f'''
     import importlib.abc, sys
 
     class Hide(importlib.abc.MetaPathFinder):
         def find_spec(self, name, path, target=None):
-            if name.split('.')[0] in {'rclpy', 'std_msgs', 'diagnostic_msgs',
-                                      'rosgraph_msgs', 'builtin_interfaces'}:
-                raise ImportError(f'{name} is hidden')
+            if name.split('.')[0] in {sorted(_ROS)!r}:
+                raise ImportError(f'{{name}} is hidden')
 
     sys.meta_path.insert(0, Hide())
 ''')
@@ -27,13 +31,64 @@ _WITHOUT_ROS = textwrap.dedent('''
 def test_the_ros_free_cores_import_without_rclpy():
     code = _WITHOUT_ROS + textwrap.dedent('''
         import emv_ilc.supervisor, emv_ilc.learners, emv_bringup.analysis
-        from emv_plant.contract import MEASUREMENT
+        from emv_common.contract import MEASUREMENT
         assert 'rclpy' not in sys.modules and 'std_msgs' not in sys.modules
         print(MEASUREMENT.label)
     ''')
     p = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == 'n,t,y,i_l,i_u,phi_l,phi_u'
+
+
+_SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
+#: the modules besides the nodes (``*_node.py``) that run on the wire, and why
+NODE_TOOLS = {
+    'emv_bringup.composed': 'runs plant, controller and supervisor nodes in one process',
+    'emv_bringup.fault_drill': 'starts, watches and disturbs a running graph',
+    'emv_bringup.learning_cases': 'runs the learning cases through the nodes',
+    'emv_bringup.replay': 'publishes a bag on the wire again',
+    'emv_controller.sample_publisher': "the real-time loop's publishing process",
+}
+
+
+def _modules():
+    """(module name, path) of every package module outside emv_common."""
+    return sorted(('.'.join(p.relative_to(pkg).with_suffix('').parts), p)
+                  for pkg in _SRC.iterdir() if pkg.name != 'emv_common'
+                  for p in (pkg / pkg.name).rglob('*.py'))
+
+
+def _imported(path):
+    """Names of the modules ``path`` imports (anywhere in it, absolute imports)."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            yield node.module
+
+
+def test_only_nodes_and_node_tools_import_ros_outside_emv_common():
+    imports = {name: set(_imported(path)) for name, path in _modules()}
+    ros = {name for name, mods in imports.items() if any(m.split('.')[0] in _ROS for m in mods)}
+    allowed = {name for name in imports if name.endswith('_node')} | set(NODE_TOOLS)
+    assert ros - allowed == set()
+    for tool in NODE_TOOLS:               # each named tool really meets the wire
+        assert tool in ros or any(m.endswith('_node') for m in imports[tool]), tool
+
+
+def test_every_core_module_imports_without_rclpy():
+    """Everything but the nodes and node tools, in one process with ROS hidden."""
+    cores = [name for name, _ in _modules() if not name.endswith(('_node', '__init__'))
+             and name not in NODE_TOOLS]
+    assert len(cores) > 40
+    code = _WITHOUT_ROS + textwrap.dedent(f'''
+        import importlib
+        for name in {cores!r}:
+            importlib.import_module(name)
+        assert 'rclpy' not in sys.modules
+    ''')
+    p = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
 
 
 def test_unpack_takes_any_float64multiarray_shaped_object():

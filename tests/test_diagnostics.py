@@ -4,8 +4,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from emv_plant.contract import DIAGNOSTICS
-from emv_plant.diagnostics import ERROR, OK, WARN, flatten, health
+from emv_common.contract import DIAGNOSTICS
+from emv_common.diagnostics import ERROR, OK, WARN, flatten, health
 from test_plant_node import make_graph, spin_until
 
 

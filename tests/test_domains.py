@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from emv_plant import domains
+from emv_common import domains
 
 
 @pytest.fixture
@@ -46,7 +46,7 @@ def test_a_dead_owners_claim_is_given_back_when_found(pool, monkeypatch):
 
 
 def test_command_line_claims_for_the_named_process(pool):
-    r = subprocess.run([sys.executable, '-m', 'emv_plant.domains', 'claim', '--pid', '1'],
+    r = subprocess.run([sys.executable, '-m', 'emv_common.domains', 'claim', '--pid', '1'],
                        capture_output=True, text=True, check=True)
     domain = int(r.stdout)
     assert domain in domains.POOL and (pool / str(domain)).read_text() == '1'

@@ -22,7 +22,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64MultiArray
 
 from emv_plant.calibration import load_calibration
-from emv_plant.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, MEASUREMENT,
+from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, MEASUREMENT,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
 from emv_plant.driver_node import DriverNode
 from emv_plant.fake_device import READY, make_tree

@@ -1,4 +1,4 @@
-"""emv_plant.lockstep: the rclpy internals it is pinned to, its hand-written CDR
+"""emv_common.lockstep: the rclpy internals it is pinned to, its hand-written CDR
 against rclpy.serialization, and its loop against the stock executor."""
 
 import math
@@ -13,8 +13,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from emv_plant import lockstep
-from emv_plant.contract import (EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
+from emv_common import lockstep
+from emv_common.contract import (EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VOLTAGE_COMMAND)
 
 SPECIALS = (math.nan, -math.nan, math.inf, -math.inf, -0.0, 0.0, 5e-324, 1.7976931348623157e308)
@@ -127,7 +127,7 @@ def _exchange(ros_context, fast, monkeypatch, intra=False, n=300):
     """A ping node and an echo node in one context, spun by lockstep.spin until
     every message went round and a timer (the stock executor's part) fired."""
     import rclpy
-    from emv_plant.contract import MEASUREMENT as M, VOLTAGE_COMMAND as V
+    from emv_common.contract import MEASUREMENT as M, VOLTAGE_COMMAND as V
     monkeypatch.setattr(lockstep, 'fast', fast)
     monkeypatch.setattr(lockstep, '_local', {})
     if intra:

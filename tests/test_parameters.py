@@ -6,7 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from emv_plant.parameters import ParameterError, check
+from emv_common.parameters import ParameterError
+
+from emv_plant.parameters import check
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANT = ROOT / 'ros2_ws/install/emv_plant/lib/emv_plant/plant_node'

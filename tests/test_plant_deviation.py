@@ -8,7 +8,8 @@ import pytest
 
 from emv_plant.models import MODELS, make_model
 from emv_plant.models.base import SCALE_NAMES, ModelParameterError
-from emv_plant.parameters import ParameterError, check
+from emv_common.parameters import ParameterError
+from emv_plant.parameters import check
 from emv_plant.plant import Plant
 
 _SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'

@@ -10,7 +10,7 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from emv_plant.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
+from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VOLTAGE_COMMAND)
 from emv_plant.parameters import check
 from emv_plant.plant import Plant

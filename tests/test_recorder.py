@@ -24,7 +24,7 @@ from rosgraph_msgs.msg import Clock
 from ruamel.yaml import YAML
 from std_msgs.msg import Float64MultiArray, String
 
-from emv_plant.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH, READY
+from emv_common.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH, READY
 
 _SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
 if str(_SRC / 'emv_bringup') not in sys.path:   # the sources under test, not an old install

@@ -13,10 +13,10 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
 from emv_ilc.ilc_supervisor_node import SupervisorNode, finished
-from emv_plant.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+from emv_common.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
 from emv_plant.plant_node import PlantNode
-from emv_plant.readiness import announce_ready
+from emv_common.readiness import announce_ready
 from test_plant_node import spin_until
 
 T = 1e-4

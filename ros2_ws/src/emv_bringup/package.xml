@@ -7,6 +7,7 @@
   <maintainer email="dev@emv-bench.local">EMV testbench developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>emv_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

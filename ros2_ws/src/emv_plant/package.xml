@@ -3,10 +3,11 @@
 <package format="3">
   <name>emv_plant</name>
   <version>0.1.0</version>
-  <description>EMV actuator plant side: the four papers' actuator models, the simulator node and the wire contract.</description>
+  <description>EMV actuator plant side: the four papers' actuator models, the simulator node, the hardware driver, its guard and fake device.</description>
   <maintainer email="dev@emv-bench.local">EMV testbench developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>emv_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -3,9 +3,9 @@
 Like a ROS 2 component container: the same node classes as the separate
 executables, created in one process in the order plant_node,
 controller_node, ilc_supervisor and spun by one loop (the hand-driven wait
-set of :mod:`emv_plant.lockstep`, or the stock executor as its fallback).
+set of :mod:`emv_common.lockstep`, or the stock executor as its fallback).
 Measurements and voltage commands go from plant to controller and back inside
-the loop (:func:`emv_plant.lockstep.intra_process`), the other topics through
+the loop (:func:`emv_common.lockstep.intra_process`), the other topics through
 FastDDS's intra-process path; everything is still published, so a recorder
 in another process sees the same graph.
 A lock-step run gives the same results as the nodes in separate processes
@@ -24,9 +24,9 @@ import sys
 
 from emv_controller.controller_node import ControllerNode
 from emv_ilc.ilc_supervisor_node import SupervisorNode, finished, report_on_exit
-from emv_plant import lockstep
-from emv_plant.contract import MEASUREMENT, VOLTAGE_COMMAND
-from emv_plant.node_tools import run_nodes
+from emv_common import lockstep
+from emv_common.contract import MEASUREMENT, VOLTAGE_COMMAND
+from emv_common.node_tools import run_nodes
 from emv_plant.plant_node import PlantNode
 
 __all__ = ['COMPONENTS', 'main']

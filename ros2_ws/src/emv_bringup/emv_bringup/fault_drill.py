@@ -40,8 +40,8 @@ from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.load import Load
 from emv_controller.base import PHASES
-from emv_plant import domains
-from emv_plant.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
+from emv_common import domains
+from emv_common.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
 
 __all__ = ['Graph', 'Result', 'SCENARIOS', 'corrupt_commands', 'main', 'run_scenario']

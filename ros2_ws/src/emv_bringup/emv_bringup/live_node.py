@@ -17,10 +17,10 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.live_view import LiveView
-from emv_plant.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError
-from emv_plant.diagnostics import attach_diagnostics
-from emv_plant.node_tools import declare_specs, run_node
-from emv_plant.parameters import ParameterError, Spec, check_specs, finite
+from emv_common.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError
+from emv_common.diagnostics import attach_diagnostics
+from emv_common.node_tools import declare_specs, run_node
+from emv_common.parameters import ParameterError, Spec, check_specs, finite
 
 __all__ = ['LiveNode', 'PARAMETERS', 'main']
 

@@ -30,7 +30,8 @@ import yaml
 
 from emv_controller.inner_loop import InnerLoop
 from emv_ilc.supervisor import Supervisor
-from emv_plant.parameters import check, check_specs
+from emv_common.parameters import check_specs
+from emv_plant.parameters import check
 from emv_plant.plant import Plant
 
 __all__ = ['RunConfig', 'node_parameters', 'run']

@@ -18,13 +18,13 @@ from std_msgs.msg import Float64MultiArray
 
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop, Rejected
-from emv_plant.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND,
+from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND,
                                 VOLTAGE_COMMAND)
-from emv_plant.diagnostics import attach_diagnostics
-from emv_plant.lockstep import ArrayPublisher, array_subscription
-from emv_plant.node_tools import declare_specs, leveled_log, run_node, wall_timer
-from emv_plant.parameters import Spec, check_specs, finite, one_of
-from emv_plant.readiness import announce_ready
+from emv_common.diagnostics import attach_diagnostics
+from emv_common.lockstep import ArrayPublisher, array_subscription
+from emv_common.node_tools import declare_specs, leveled_log, run_node, wall_timer
+from emv_common.parameters import Spec, check_specs, finite, one_of
+from emv_common.readiness import announce_ready
 
 __all__ = ['ControllerNode', 'PARAMETERS', 'main']
 
@@ -52,7 +52,7 @@ class ControllerNode(Node):
         self._last_n = -1
         self._last_cmd = None
         self._withheld = None     # measurement not answered while waiting for a command
-        # raw CDR on the fast lock-step path (emv_plant.lockstep), messages otherwise
+        # raw CDR on the fast lock-step path (emv_common.lockstep), messages otherwise
         self._cmd_pub = ArrayPublisher(self, VOLTAGE_COMMAND, EMV_QOS)
         self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
         array_subscription(self, MEASUREMENT, self._on_measurement, EMV_QOS)

@@ -14,8 +14,8 @@ import sys
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from emv_plant.contract import EMV_QOS, MEASUREMENT, VOLTAGE_COMMAND
-from emv_plant.node_tools import run_node
+from emv_common.contract import EMV_QOS, MEASUREMENT, VOLTAGE_COMMAND
+from emv_common.node_tools import run_node
 
 __all__ = ['OpenLoopNode', 'main']
 

@@ -19,7 +19,7 @@ import os
 import struct
 import sys
 
-from emv_plant.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
+from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VOLTAGE_COMMAND)
 
 __all__ = ['SampleChannel', 'main']
@@ -63,7 +63,7 @@ class SampleChannel:
 
 
 def _serve(node, fd, simulated):
-    from emv_plant.lockstep import ArrayPublisher, ClockPublisher
+    from emv_common.lockstep import ArrayPublisher, ClockPublisher
     meas = ArrayPublisher(node, MEASUREMENT, EMV_QOS)
     cmd = ArrayPublisher(node, VOLTAGE_COMMAND, EMV_QOS)
     if simulated:

@@ -29,14 +29,15 @@ from emv_controller.base import seat_of
 from emv_ilc.learners import SETTINGS
 from emv_ilc.metrics import METRIC_FIELDS, measured_impact
 from emv_ilc.supervisor import Supervisor
-from emv_plant.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+from emv_common.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
                                 FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
                                 VALVE_COMMAND, VOLTAGE_COMMAND)
-from emv_plant.diagnostics import attach_diagnostics
+from emv_common.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
-from emv_plant.node_tools import declare_specs, run_node, wall_timer
-from emv_plant.parameters import SHARED, Spec, check_specs, finite, one_of
-from emv_plant.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
+from emv_common.node_tools import declare_specs, run_node, wall_timer
+from emv_common.parameters import Spec, check_specs, finite, one_of
+from emv_plant.parameters import SHARED
+from emv_common.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
 
 # the per-sample fields of an event record
 _S = EVENT_RECORD.samples
@@ -428,7 +429,7 @@ class SupervisorNode(Node):
     def _unmatched(self, controller):
         """'' once every reader this node sees is matched by the writer that
         feeds it: its own, and those the controller and the plant report
-        (emv_plant.readiness); else the first that is not, in words."""
+        (emv_common.readiness); else the first that is not, in words."""
         counts = [(self.get_name(), pub.topic_name, pub.get_subscription_count())
                   for pub in (self._valve, self._ff, self._metrics)]
         counts += [(name, topic, n) for name in (controller, self.params['plant_node'])

@@ -30,7 +30,7 @@ from emv_ilc.energy import EnergyLoop, calibrate, outcome
 from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner, Lifting
 from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_constant,
                             simulated_flux_response)
-from emv_plant.contract import EVENT_RECORD
+from emv_common.contract import EVENT_RECORD
 from emv_plant.models import make_model
 
 __all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners']

@@ -11,7 +11,7 @@ import bisect
 import math
 
 from emv_controller.base import LANDED_GAP
-from emv_plant.contract import CYCLE_METRICS, EVENT_RECORD
+from emv_common.contract import CYCLE_METRICS, EVENT_RECORD
 
 __all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time', 'measured_impact']
 

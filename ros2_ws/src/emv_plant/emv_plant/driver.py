@@ -26,7 +26,7 @@ from emv_plant.gpio import make_line
 from emv_plant.heartbeat import GuardLost
 from emv_plant.iio import BufferedAdc, SysfsAdc
 from emv_plant.models import MODELS, make_model
-from emv_plant.parameters import ParameterError, check_specs
+from emv_common.parameters import ParameterError, check_specs
 from emv_plant.plant import Rejected, check_command
 from emv_plant.pwm import PwmChannel
 from emv_plant.realtime import Timing
@@ -277,7 +277,7 @@ class Driver:
 
     def status(self):
         """Counters for logs and diagnostics: flat, except ``rejected`` and
-        ``trips`` per cause (``emv_plant.diagnostics`` flattens them); ``fault``
+        ``trips`` per cause (``emv_common.diagnostics`` flattens them); ``fault``
         names a latched trip, ``warning`` the conditions holding the coils off."""
         s = self.safety
         out = {'sample': self.n, 'held_sample': self.held_n,

@@ -17,15 +17,16 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
-from emv_plant.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
+from emv_common.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
                                 PLANT_TRUTH, VOLTAGE_COMMAND)
-from emv_plant.diagnostics import attach_diagnostics
+from emv_common.diagnostics import attach_diagnostics
 from emv_plant.models.base import SCALE_NAMES
-from emv_plant.lockstep import ArrayPublisher, ClockPublisher, array_subscription
-from emv_plant.node_tools import declare_specs, run_node, wall_timer
-from emv_plant.parameters import PARAMETERS, ParameterError, check, check_one
+from emv_common.lockstep import ArrayPublisher, ClockPublisher, array_subscription
+from emv_common.node_tools import declare_specs, run_node, wall_timer
+from emv_common.parameters import ParameterError, check_one
+from emv_plant.parameters import PARAMETERS, check
 from emv_plant.plant import Plant, Rejected
-from emv_plant.readiness import announce_ready
+from emv_common.readiness import announce_ready
 
 __all__ = ['PlantNode', 'main']
 
@@ -42,7 +43,7 @@ class PlantNode(Node):
         self.plant = Plant(self.params)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        # raw CDR on the fast lock-step path (emv_plant.lockstep), messages otherwise
+        # raw CDR on the fast lock-step path (emv_common.lockstep), messages otherwise
         self._clock_pub = ClockPublisher(self, CLOCK, EMV_QOS)
         self._meas_pub = ArrayPublisher(self, MEASUREMENT, EMV_QOS)
         self._truth_pub = ArrayPublisher(self, PLANT_TRUTH, EMV_QOS, PublisherEventCallbacks(

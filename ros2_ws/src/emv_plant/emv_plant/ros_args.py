@@ -7,7 +7,7 @@ import re
 
 import yaml
 
-from emv_plant.parameters import ParameterError
+from emv_common.parameters import ParameterError
 
 __all__ = ['ros_parameters']
 

@@ -101,7 +101,7 @@ def _fast():
     try:
         check_internals()
     except InternalsChanged as err:
-        warnings.warn(f'emv_plant.lockstep: {err}; falling back to messages and the stock '
+        warnings.warn(f'emv_common.lockstep: {err}; falling back to messages and the stock '
                       'executor', RuntimeWarning)
         return False
     return True
@@ -221,7 +221,7 @@ class _FixedCodec:
 # -- publishers and subscriptions ------------------------------------------------
 
 class ArrayPublisher:
-    """Publisher of one :class:`emv_plant.contract.Layout` topic: ``publish(values)``."""
+    """Publisher of one :class:`emv_common.contract.Layout` topic: ``publish(values)``."""
 
     def __init__(self, node, layout, qos, event_callbacks=None):
         from std_msgs.msg import Float64MultiArray

@@ -9,7 +9,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 
-from emv_plant import lockstep
+from emv_common import lockstep
 
 __all__ = ['declare_specs', 'leveled_log', 'run_hardware_node', 'run_node', 'run_nodes',
            'wall_timer']
@@ -80,7 +80,7 @@ def run_nodes(components, args=None):
     ``components`` holds ``(make_node, until, on_exit)`` per node.  The nodes
     are created in that order; a ``ValueError`` (a bad parameter) is printed
     as one line and gives exit code 2, with nothing started.  All nodes are
-    spun by one loop (:func:`emv_plant.lockstep.spin`: the fast lock-step
+    spun by one loop (:func:`emv_common.lockstep.spin`: the fast lock-step
     loop, or the stock executor) until shutdown (Ctrl-C, SIGTERM) or until
     one ``until(node)`` is true; each ``on_exit(node)`` runs, in order, before
     the nodes are destroyed.  ``until`` and ``on_exit`` may be None.  The exit

@@ -15,7 +15,7 @@ cool-down runs from then).  The pool is the ids whose DDS ports stay clear
 of Linux's ephemeral port range (ROS 2's "domain ID" guidance: 0-101 and
 215-232); 0 is left to whatever runs on the default domain.
 
-Command line (for shell scripts): ``python -m emv_plant.domains claim
+Command line (for shell scripts): ``python -m emv_common.domains claim
 --pid PID`` prints an id claimed for process PID.
 """
 
@@ -103,8 +103,8 @@ def release(domain):
 
 
 def main(argv=None):
-    """``python -m emv_plant.domains claim [--pid PID]`` prints a claimed id."""
-    ap = argparse.ArgumentParser(prog='python -m emv_plant.domains', description=__doc__.split(
+    """``python -m emv_common.domains claim [--pid PID]`` prints a claimed id."""
+    ap = argparse.ArgumentParser(prog='python -m emv_common.domains', description=__doc__.split(
         '\n')[0])
     ap.add_argument('action', choices=['claim', 'release'])
     ap.add_argument('--pid', type=int, help='owner process of the claim (default: the parent)')
@@ -118,7 +118,7 @@ def main(argv=None):
     try:
         print(claim(a.pid if a.pid is not None else os.getppid()))
     except RuntimeError as err:
-        print(f'emv_plant.domains: {err}', file=sys.stderr)
+        print(f'emv_common.domains: {err}', file=sys.stderr)
         return 1
     return 0
 

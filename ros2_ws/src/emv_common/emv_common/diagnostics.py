@@ -11,8 +11,8 @@ The status is published every ``period`` seconds and once more on request
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from emv_plant.contract import DIAGNOSTICS
-from emv_plant.node_tools import wall_timer
+from emv_common.contract import DIAGNOSTICS
+from emv_common.node_tools import wall_timer
 
 __all__ = ['Diagnostics', 'attach_diagnostics', 'flatten', 'health']
 
