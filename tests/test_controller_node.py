@@ -6,13 +6,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
+from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
+                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_common.parameters import check_specs
+from emv_common.readiness import ReadyWatch
 from emv_controller.controller_node import ControllerNode
 from emv_controller.inner_loop import InnerLoop, PARAMETERS, Rejected
-from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
-                                VALVE_COMMAND, VOLTAGE_COMMAND)
-from emv_common.parameters import check_specs
 from emv_plant.plant_node import PlantNode
-from emv_common.readiness import ReadyWatch
 from test_plant_node import spin_until
 
 

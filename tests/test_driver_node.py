@@ -21,9 +21,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64MultiArray
 
-from emv_plant.calibration import load_calibration
 from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, MEASUREMENT,
-                                VALVE_COMMAND, VOLTAGE_COMMAND)
+                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_plant.calibration import load_calibration
 from emv_plant.driver_node import DriverNode
 from emv_plant.fake_device import READY, make_tree
 from emv_plant.sysfs import read_attr, write_attr

@@ -34,8 +34,8 @@ import pytest
 import rclpy
 from std_msgs.msg import Float64MultiArray
 
-from emv_plant.calibration import load_calibration
 from emv_common.contract import EMV_QOS, VOLTAGE_COMMAND
+from emv_plant.calibration import load_calibration
 from emv_plant.fake_device import READY
 from emv_plant.guard import EXIT, STALL_MARGIN
 from emv_plant.iio import SysfsAdc

@@ -18,8 +18,8 @@ from std_msgs.msg import Float64MultiArray
 from emv_bringup.analysis import load
 from emv_bringup.live_node import LiveNode
 from emv_bringup.live_view import CHANNELS, LiveClient, layout
-from emv_controller.controller_node import ControllerNode
 from emv_common.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD
+from emv_controller.controller_node import ControllerNode
 from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
 

@@ -15,7 +15,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from emv_common import lockstep
 from emv_common.contract import (EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                VOLTAGE_COMMAND)
+                                 VOLTAGE_COMMAND)
 
 SPECIALS = (math.nan, -math.nan, math.inf, -math.inf, -0.0, 0.0, 5e-324, 1.7976931348623157e308)
 

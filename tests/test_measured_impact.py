@@ -4,12 +4,12 @@ unknown; never a soft figure for a hard impact."""
 
 import pytest
 
+from emv_common.contract import EVENT_RECORD
+from emv_common.parameters import check_specs
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop
 from emv_ilc.metrics import IMPACT_SHARE, IMPACT_TOLERANCE, measured_impact
 from emv_plant import parameters
-from emv_common.contract import EVENT_RECORD
-from emv_common.parameters import check_specs
 from emv_plant.plant import Plant
 
 S = EVENT_RECORD.samples

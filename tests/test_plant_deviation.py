@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from emv_common.parameters import ParameterError
 from emv_plant.models import MODELS, make_model
 from emv_plant.models.base import SCALE_NAMES, ModelParameterError
-from emv_common.parameters import ParameterError
 from emv_plant.parameters import check
 from emv_plant.plant import Plant
 

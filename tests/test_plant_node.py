@@ -11,7 +11,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                VOLTAGE_COMMAND)
+                                 VOLTAGE_COMMAND)
 from emv_plant.parameters import check
 from emv_plant.plant import Plant
 from emv_plant.plant_node import PlantNode

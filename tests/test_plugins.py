@@ -15,11 +15,11 @@ import pytest
 
 from emv_bringup import scorecard
 from emv_bringup.startup_check import CASES as BUILTINS   # each on a model of its paper
+from emv_common.parameters import check_specs
 from emv_controller.inner_loop import InnerLoop, PARAMETERS
 from emv_controller.interface import ControllerCore, LearnableCore
 from emv_controller.registry import builtins, find_core, make_controller
 from emv_plant.models import make_model
-from emv_common.parameters import check_specs
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / 'scripts' / 'run_testbench.sh'

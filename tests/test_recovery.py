@@ -2,12 +2,12 @@
 
 import pytest
 
+from emv_common.contract import FEEDFORWARD, VALVE_COMMAND
 from emv_controller.base import demagnetising_voltage, hold_voltage
 from emv_controller.recovery import Recovery
 from emv_plant.models import make_model
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
-from emv_common.contract import FEEDFORWARD, VALVE_COMMAND
 from test_controller_node import graph
 from test_plant_node import spin_until
 

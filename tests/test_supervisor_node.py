@@ -7,16 +7,17 @@ import sys
 import time
 
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from emv_ilc.ilc_supervisor_node import SupervisorNode, finished
-from emv_common.contract import (CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
-                                PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
-from emv_plant.plant_node import PlantNode
+from emv_common.contract import (CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
+                                 FEEDFORWARD, PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
 from emv_common.readiness import announce_ready
+from emv_ilc.ilc_supervisor_node import SupervisorNode, finished
+from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
 
 T = 1e-4
@@ -29,15 +30,26 @@ class StubController(Node):
     lock-step plant does.  With ``late`` > 0 it subscribes and says it is ready
     only that many seconds after it started publishing (a controller still
     designing); ``summary``: further items of its ready status; ``outputs``:
-    the writers whose matches it reports (readiness).  ``misbehave``: cycle -> 'silent' (no record), 'twice',
+    the writers whose matches it reports (readiness); ``diagnostics``: it
+    reports on /diagnostics at start and every 0.2 s while ``alive``.
+    ``misbehave``: cycle -> 'silent' (no record), 'dies' (no record, no more
+    diagnostics), 'twice',
     'bad_shape', or 'restart' (no record; the plant is dead for
     ``RESTART_GAP`` s, then a new one waits at sample 0, valve closed)."""
 
     RESTART_GAP = 0.8
 
-    def __init__(self, context, misbehave=None, late=0.0, summary=None, outputs=None):
+    def __init__(self, context, misbehave=None, late=0.0, summary=None, outputs=None,
+                 diagnostics=False):
         super().__init__('stub_controller', context=context)
         self.summary, self.outputs = summary or {}, outputs
+        self.alive = True
+        if diagnostics:
+            health = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+            self.report = lambda: self.alive and health.publish(DiagnosticArray(
+                status=[DiagnosticStatus(name='stub_controller: health')]))
+            self.report()
+            self.create_timer(0.2, self.report)
         self.commands, self.feedforwards, self.metrics = [], [], []
         self.misbehave = misbehave or {}
         self.rec = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
@@ -77,7 +89,9 @@ class StubController(Node):
         how = self.misbehave.get(int(cycle))
         if how == 'restart':
             self.dead_until = time.monotonic() + self.RESTART_GAP
-        if how in ('silent', 'restart') or self.dead_until is not None:
+        if how == 'dies':
+            self.alive = False
+        if how in ('silent', 'restart', 'dies') or self.dead_until is not None:
             return
         rows = []
         for k in range(40):
@@ -205,6 +219,25 @@ def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
     reasons = [s[2] for s in sup.sup.skipped]
     assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
     assert sup.rejected['unexpected_record'] == 1
+
+
+def test_after_a_record_timeout_a_silent_controller_gets_no_command(ros_context):
+    """A SIGKILLed controller stays in discovery until its lease ends: after
+    its record timed out, the gate once served the dead instance (the fault
+    drill's controller restart under load: the next cycles were a mix-up the
+    ILC learned from, two misses).  One that reports on /diagnostics and has
+    gone silent for 3 s is waited for."""
+    sup, stub, ex = run(ros_context, {'misbehave': {1: 'dies'}, 'diagnostics': True},
+                        cycles=3, dwell=0.002, record_timeout=3.5)
+    spin_until(ex, lambda: sup.sup.skipped)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    assert [c[0] for c in stub.commands] == [0.0, 1.0]       # nothing for cycle 2 yet
+    stub.alive = True                                         # it reports again
+    spin_until(ex, lambda: sup.sup.done)
+    assert [c[0] for c in stub.commands] == [0.0, 1.0, 2.0]
+    assert [s[2] for s in sup.sup.skipped] == ['timeout']
 
 
 def test_a_plant_that_restarts_after_the_record_timeout_gets_its_release_at_sample_0(

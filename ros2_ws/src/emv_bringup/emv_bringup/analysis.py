@@ -17,10 +17,10 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from emv_common.contract import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
+                                 MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_controller.base import seat_of
 from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
-from emv_common.contract import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
-                                MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_plant.models import make_model
 
 __all__ = ['Run', 'SOFT', 'add_device_truth', 'arrivals', 'load', 'summarise', 'write_outputs']

@@ -22,11 +22,11 @@ controller has run its ``auto_cycles`` (exit code 2 for a bad parameter).
 import argparse
 import sys
 
-from emv_controller.controller_node import ControllerNode
-from emv_ilc.ilc_supervisor_node import SupervisorNode, finished, report_on_exit
 from emv_common import lockstep
 from emv_common.contract import MEASUREMENT, VOLTAGE_COMMAND
 from emv_common.node_tools import run_nodes
+from emv_controller.controller_node import ControllerNode
+from emv_ilc.ilc_supervisor_node import SupervisorNode, finished, report_on_exit
 from emv_plant.plant_node import PlantNode
 
 __all__ = ['COMPONENTS', 'main']

@@ -39,10 +39,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.load import Load
-from emv_controller.base import PHASES
 from emv_common import domains
 from emv_common.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
-                                FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
+                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
+from emv_controller.base import PHASES
 
 __all__ = ['Graph', 'Result', 'SCENARIOS', 'corrupt_commands', 'main', 'run_scenario']
 

@@ -23,9 +23,9 @@ from rclpy.parameter import Parameter
 
 from emv_bringup.plots import plot_learning_curve
 from emv_bringup.run import RunConfig, node_parameters
+from emv_common import domains
 from emv_controller.controller_node import ControllerNode
 from emv_ilc.ilc_supervisor_node import SupervisorNode
-from emv_common import domains
 from emv_plant.plant_node import PlantNode
 
 __all__ = ['CASES', 'config', 'judge', 'learn', 'main']

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import yaml
 
+from emv_common.parameters import check_specs
 from emv_controller.inner_loop import InnerLoop
 from emv_ilc.supervisor import Supervisor
-from emv_common.parameters import check_specs
 from emv_plant.parameters import check
 from emv_plant.plant import Plant
 

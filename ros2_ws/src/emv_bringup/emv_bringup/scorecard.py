@@ -27,8 +27,8 @@ from pathlib import Path
 
 from emv_bringup.plots import plot_scorecard
 from emv_bringup.run import RunConfig, run
-from emv_controller.survey import compare, markdown
 from emv_controller.registry import builtins, find_core, make_controller
+from emv_controller.survey import compare, markdown
 from emv_plant.models import MODELS, make_model
 
 __all__ = ['RUNS', 'SOFT', 'TABLES', 'main', 'run_scenarios', 'score']

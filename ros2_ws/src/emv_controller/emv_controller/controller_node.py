@@ -16,15 +16,15 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from emv_controller import inner_loop
-from emv_controller.inner_loop import InnerLoop, Rejected
 from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND,
-                                VOLTAGE_COMMAND)
+                                 VOLTAGE_COMMAND)
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import ArrayPublisher, array_subscription
 from emv_common.node_tools import declare_specs, leveled_log, run_node, wall_timer
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
+from emv_controller import inner_loop
+from emv_controller.inner_loop import InnerLoop, Rejected
 
 __all__ = ['ControllerNode', 'PARAMETERS', 'main']
 

@@ -12,13 +12,13 @@ import math
 import time
 from collections import Counter
 
+from emv_common.contract import MEASUREMENT, FieldError
+from emv_common.parameters import Spec, finite, one_of
 from emv_controller.estimators import ESTIMATORS
 from emv_controller.registry import (AUTO, OWN_OBSERVER, available, find_core,
                                      make_controller)
 from emv_controller.valve_event import ValveEventRunner, WrongState
-from emv_common.contract import MEASUREMENT, FieldError
 from emv_plant.models import make_model
-from emv_common.parameters import Spec, finite, one_of
 from emv_plant.parameters import SHARED
 
 __all__ = ['InnerLoop', 'PARAMETERS', 'Rejected', 'event_name']

@@ -39,18 +39,18 @@ from collections import deque
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
+from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
+                                 MEASUREMENT, VALVE_COMMAND)
+from emv_common.diagnostics import attach_diagnostics
+from emv_common.node_tools import declare_specs, leveled_log, run_hardware_node
+from emv_common.parameters import Spec, check_specs, finite, one_of
+from emv_common.readiness import announce_ready
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop, Rejected
 from emv_controller.sample_publisher import SampleChannel
-from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
-                                MEASUREMENT, VALVE_COMMAND)
-from emv_common.diagnostics import attach_diagnostics
 from emv_plant.hardware import HARDWARE
 from emv_plant.heartbeat import GuardLost, Link
-from emv_common.node_tools import declare_specs, leveled_log, run_hardware_node
-from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_plant.plant import Rejected as HardwareRejected
-from emv_common.readiness import announce_ready
 from emv_plant.realtime import SPIN, Deadlines, LoopStats, run_loop
 
 __all__ = ['LOOP_PARAMETERS', 'RealtimeLoopNode', 'main']

@@ -20,7 +20,7 @@ import struct
 import sys
 
 from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                VOLTAGE_COMMAND)
+                                 VOLTAGE_COMMAND)
 
 __all__ = ['SampleChannel', 'main']
 

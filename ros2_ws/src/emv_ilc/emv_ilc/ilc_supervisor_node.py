@@ -22,22 +22,23 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import DurabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
+from emv_common.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
+                                 FEEDFORWARD, FieldError, MEASUREMENT, PLANT_CONTACT,
+                                 PLANT_TRUTH, VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_common.diagnostics import attach_diagnostics
+from emv_common.node_tools import declare_specs, run_node, wall_timer
+from emv_common.parameters import Spec, check_specs, finite, one_of
+from emv_common.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
 from emv_controller import inner_loop
 from emv_controller.base import seat_of
 from emv_ilc.learners import SETTINGS
 from emv_ilc.metrics import METRIC_FIELDS, measured_impact
 from emv_ilc.supervisor import Supervisor
-from emv_common.contract import (CLOCK, CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
-                                FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                VALVE_COMMAND, VOLTAGE_COMMAND)
-from emv_common.diagnostics import attach_diagnostics
 from emv_plant.models import MODELS, make_model
-from emv_common.node_tools import declare_specs, run_node, wall_timer
-from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_plant.parameters import SHARED
-from emv_common.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
 
 # the per-sample fields of an event record
 _S = EVENT_RECORD.samples
@@ -119,6 +120,8 @@ _GRAPH_TOPICS = (CLOCK, MEASUREMENT.topic, PLANT_TRUTH.topic, PLANT_CONTACT.topi
                  FEEDFORWARD.topic, CYCLE_METRICS.topic)
 # wall time a record waits for the contact / truth messages of its event
 _SETTLE = 0.02
+# s without /diagnostics (published every 1 s) after which a node counts as dead
+_SILENT = 3.0
 
 
 def _wire(x):
@@ -166,6 +169,8 @@ class SupervisorNode(Node):
         #: why this run cannot start (None: nothing); it ends the run (exit code 1)
         self.failure = None
         self.ready = ReadyWatch(self, self._on_ready_status)
+        self._heard = {}    # node name -> monotonic time of its last /diagnostics
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS, self._on_diagnostics, 10)
         self._valve = self.create_publisher(Float64MultiArray, VALVE_COMMAND.topic, EMV_QOS)
         self._ff = self.create_publisher(Float64MultiArray, FEEDFORWARD.topic, EMV_QOS)
         self._metrics = self.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
@@ -231,6 +236,11 @@ class SupervisorNode(Node):
         if text and self.failure is None:
             self.failure = text
             self.get_logger().error(f'{text}; not starting the run')
+
+    def _on_diagnostics(self, msg):
+        now = time.monotonic()
+        for status in msg.status:
+            self._heard[status.name.rsplit(': ', 1)[0]] = now
 
     def _on_contact(self, msg):
         try:
@@ -382,6 +392,12 @@ class SupervisorNode(Node):
         name = self.params['controller_node']
         instance = self.ready.instance(name)
         if self.failure is not None or instance is None or instance in self._retired_instances:
+            return False
+        heard = self._heard.get(name)
+        if heard is not None and time.monotonic() - heard > _SILENT:
+            # it reported on /diagnostics and went silent: dead, though a SIGKILLed
+            # node stays in discovery until its lease ends (after a record timeout the
+            # gate once served the dead instance, and the ILC learned from the mix-up)
             return False
         gids = self._controller_endpoints()
         if gids is None:

@@ -23,6 +23,7 @@ Settings:
 import copy
 import math
 
+from emv_common.contract import EVENT_RECORD
 from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
@@ -30,7 +31,6 @@ from emv_ilc.energy import EnergyLoop, calibrate, outcome
 from emv_ilc.learning import CycleData, HermitePlanner, ILCLearner, Lifting
 from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_constant,
                             simulated_flux_response)
-from emv_common.contract import EVENT_RECORD
 from emv_plant.models import make_model
 
 __all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners']

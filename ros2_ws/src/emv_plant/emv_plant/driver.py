@@ -20,13 +20,13 @@ import math
 import os
 from collections import Counter
 
+from emv_common.parameters import ParameterError, check_specs
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
 from emv_plant.driver_parameters import FLUX_SOURCES, PARAMETERS
 from emv_plant.gpio import make_line
 from emv_plant.heartbeat import GuardLost
 from emv_plant.iio import BufferedAdc, SysfsAdc
 from emv_plant.models import MODELS, make_model
-from emv_common.parameters import ParameterError, check_specs
 from emv_plant.plant import Rejected, check_command
 from emv_plant.pwm import PwmChannel
 from emv_plant.realtime import Timing

@@ -28,10 +28,10 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
 from emv_common.contract import EMERGENCY_STOP, EMV_QOS, FieldError, MEASUREMENT, VOLTAGE_COMMAND
-from emv_plant.driver import PARAMETERS, Driver, check
 from emv_common.diagnostics import attach_diagnostics
-from emv_plant.heartbeat import GuardLost, Link
 from emv_common.node_tools import declare_specs, run_hardware_node
+from emv_plant.driver import PARAMETERS, Driver, check
+from emv_plant.heartbeat import GuardLost, Link
 from emv_plant.plant import Rejected
 from emv_plant.realtime import Deadlines, LoopStats, run_loop
 from emv_plant.sysfs import write_attr

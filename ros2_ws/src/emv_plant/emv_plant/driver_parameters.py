@@ -4,9 +4,9 @@ loading the driver's numerical stack)."""
 
 import os
 
+from emv_common.parameters import Spec, finite, one_of
 from emv_plant.gpio import BACKENDS
 from emv_plant.models import MODELS
-from emv_common.parameters import Spec, finite, one_of
 from emv_plant.pwm import POLARITIES
 
 __all__ = ['FLUX_SOURCES', 'PARAMETERS']

@@ -65,10 +65,10 @@ import threading
 import time
 from functools import partial
 
+from emv_common.parameters import ParameterError, check_specs
 from emv_plant.driver_parameters import PARAMETERS
 from emv_plant.gpio import line_off
 from emv_plant.heartbeat import ENV, PIPE_SIZE
-from emv_common.parameters import ParameterError, check_specs
 from emv_plant.pwm import PwmChannel
 from emv_plant.robust_lock import RobustLock
 from emv_plant.ros_args import ros_parameters
