@@ -54,7 +54,7 @@ class LiveNode(Node):
         # each topic's unpack gives the arguments of its LiveView call (a cycle's
         # figures are NaN where there are none, e.g. no contact velocity on a miss)
         for topic, unpack, take in (
-                (EVENT_RECORD.topic, EVENT_RECORD.unpack, self._event),
+                (EVENT_RECORD.topic, self._unpack_shown, self._event),
                 (FEEDFORWARD.topic, FEEDFORWARD.unpack, self.view.feedforward),
                 (CYCLE_METRICS.topic, lambda m: (CYCLE_METRICS.unpack(m, finite=False),),
                  self.view.metrics)):
@@ -64,15 +64,19 @@ class LiveNode(Node):
         self.get_logger().info(f"live view on ws://{p['host']}:{self.view.port} "
                                '(Foxglove: Open connection, Foxglove WebSocket)')
 
+    def _unpack_shown(self, msg):
+        """The record unpacked, or None (skipped unread: the unpacking and checking
+        is most of a record's cost) when it comes sooner than ``max_rate`` allows."""
+        if time.monotonic() - self._last_event < self._period:
+            self.skipped += 1
+            return None
+        return EVENT_RECORD.unpack(msg)
+
     def _event(self, header, rows):
         self.view.event(header, rows)
         self._last_event = time.monotonic()
 
     def _on(self, unpack, take, msg):
-        if take == self._event and time.monotonic() - self._last_event < self._period:
-            # the unpacking (and checking) is most of a record's cost: not for a skipped one
-            self.skipped += 1
-            return
         try:
             args = unpack(msg)
         except FieldError as err:
@@ -80,7 +84,8 @@ class LiveNode(Node):
             self.get_logger().warning(f'rejected ({err.cause}, {self.rejected} so far): {err}',
                                       throttle_duration_sec=1.0)
             return
-        take(*args)
+        if args is not None:
+            take(*args)
 
     def status(self):
         """Counters for /diagnostics."""
