@@ -216,7 +216,8 @@ class Probe:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
-        from emv_common.contract import PLANT_TRUTH
+        from emv_common import wire
+        from emv_common.schema import PLANT_TRUTH
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id,
@@ -224,7 +225,7 @@ class Probe:
         self.node = rclpy.create_node('plant_loop_probe', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self.msg_type = type(PLANT_TRUTH.message())
+        self.msg_type = type(wire.message(PLANT_TRUTH))
         self.topic = PLANT_TRUTH.topic
         self.qos = lambda depth: QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                                             history=HistoryPolicy.KEEP_LAST, depth=depth)

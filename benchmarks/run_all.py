@@ -171,7 +171,8 @@ def lockstep_run(kind, domain, cycles, sample_time=1.0e-4, period_samples=2000, 
         # the probe first, so it has matched before the first event (a composed
         # run is over in seconds); no preexec_fn in a process with DDS threads
         probe = Probe(domain, procs)
-        from emv_common.contract import EMV_QOS, EVENT_RECORD
+        from emv_common.schema import EVENT_RECORD
+        from emv_common.wire import EMV_QOS
         from std_msgs.msg import Float64MultiArray
         records = []
         i_n = EVENT_RECORD.samples.fields.index('n')
@@ -274,7 +275,8 @@ def recorder_trial(domain, rate, seconds=2.0):
     from rclpy.context import Context
     from rclpy.signals import SignalHandlerOptions
     from emv_common import lockstep
-    from emv_common.contract import EMV_QOS, MEASUREMENT, PLANT_TRUTH, VOLTAGE_COMMAND
+    from emv_common.schema import MEASUREMENT, PLANT_TRUTH, VOLTAGE_COMMAND
+    from emv_common.wire import EMV_QOS
     bag = tempfile.mkdtemp(prefix='emv_rec_bench_')
     shutil.rmtree(bag)
     log = tempfile.TemporaryFile()

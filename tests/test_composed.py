@@ -12,8 +12,8 @@ import pytest
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emv_common.contract import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
-                                 PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_common.schema import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
+                               PLANT_TRUTH, VALVE_COMMAND, VOLTAGE_COMMAND)
 
 SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'
 # every message on these topics is part of the run's result

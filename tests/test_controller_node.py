@@ -6,10 +6,12 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT,
-                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_common import wire
 from emv_common.parameters import check_specs
 from emv_common.readiness import ReadyWatch
+from emv_common.schema import (EVENT_RECORD, FEEDFORWARD, MEASUREMENT, PLANT_CONTACT, VALVE_COMMAND,
+                               VOLTAGE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_controller.controller_node import ControllerNode
 from emv_controller.inner_loop import InnerLoop, PARAMETERS, Rejected
 from emv_plant.plant_node import PlantNode
@@ -75,20 +77,20 @@ def test_valve_commands_and_feedforward_from_a_supervisor(ros_context):
     (plant, ctrl, lis), ex = graph(ros_context, controller='lqr')
     spin_until(ex, lambda: ctrl.count_subscribers(FEEDFORWARD.topic) >= 0 and
                lis.pub_valve.get_subscription_count() >= 1)
-    lis.pub_ff.publish(FEEDFORWARD.pack((0.0, -1.0), [(80.0,)], []))
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, 1.0, 0.0)))     # wrong: already closed
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (0.0, -1.0), [(80.0,)], []))
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, 1.0, 0.0)))     # wrong: already closed
     spin_until(ex, lambda: ctrl.rejected['wrong_state'] == 1)
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, -1.0, 0.0)))
     spin_until(ex, lambda: len(lis.records) == 1, timeout=60)
     header, rows = lis.records[0]
     assert header[6] == 1.0
     assert rows[0][8] == pytest.approx(80.0)                  # u_l = the preset sample
     assert ctrl.rejected['wrong_state'] == 1
-    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(500.0,)], []))   # over the supply
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (1.0, -1.0), [(500.0,)], []))   # over the supply
     spin_until(ex, lambda: ctrl.rejected['over_supply'] == 1)
-    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(80.0,)] * 500, []))   # too long
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (1.0, -1.0), [(80.0,)] * 500, []))   # too long
     spin_until(ex, lambda: ctrl.rejected['wrong_length'] == 1)
-    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, -1.0), [(80.0,)], [(-0.02,)]))  # 2 cm
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (1.0, -1.0), [(80.0,)], [(-0.02,)]))  # 2 cm
     spin_until(ex, lambda: ctrl.rejected['out_of_range'] == 1)
     assert ctrl.runner.feedforward[-1].u_pre == (80.0,)      # the last good one stays
 
@@ -112,10 +114,10 @@ def fake_plant(ctx, **params):
 
 def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
     ctrl, lis, cmds, meas, ex = fake_plant(ros_context, measurement_timeout=0.2)
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, -1.0, 0.0)))
     spin_until(ex, lambda: ctrl.loop.pending is not None)
     for n in range(5):     # a released armature in flight, then the plant goes silent
-        meas.publish(MEASUREMENT.pack((float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
+        meas.publish(wire.pack(MEASUREMENT, (float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
     spin_until(ex, lambda: len(cmds) >= 5)
     assert ctrl.runner.busy
     spin_until(ex, lambda: lis.records and len(cmds) >= 6, timeout=5)
@@ -128,7 +130,7 @@ def test_bad_measurements_are_rejected_per_cause_and_not_answered(ros_context):
     ctrl, lis, cmds, meas, ex = fake_plant(ros_context)
 
     def send(values, label=MEASUREMENT.label):
-        msg = MEASUREMENT.message()
+        msg = wire.message(MEASUREMENT)
         msg.layout.dim[0].label = label
         msg.data = values
         meas.publish(msg)

@@ -4,8 +4,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 
-from emv_common.contract import DIAGNOSTICS
-from emv_common.diagnostics import ERROR, OK, WARN, flatten, health
+from emv_common.diagnostics import ERROR, OK, WARN, flatten, health, node_of
+from emv_common.schema import DIAGNOSTICS
 from test_plant_node import make_graph, spin_until
 
 
@@ -36,6 +36,7 @@ def test_plant_reports_rejected_commands_on_diagnostics(ros_context):
     (first,), (second,) = got[0].status, got[1].status
     assert first.level == DiagnosticStatus.WARN and second.level == DiagnosticStatus.OK
     assert first.name == 'plant_node: health' and first.hardware_id == 'plant_node'
+    assert node_of(first.name) == 'plant_node' and node_of('plant_node: other') is None
     values = {kv.key: kv.value for kv in first.values}
     assert values['rejected.non_finite'] == '1' and values['rejected.bad_index'] == '1'
     assert values['rejected.field_count'] == '1'

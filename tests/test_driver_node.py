@@ -21,8 +21,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64MultiArray
 
-from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, MEASUREMENT,
-                                 VALVE_COMMAND, VOLTAGE_COMMAND)
+from emv_common import wire
+from emv_common.schema import (EMERGENCY_STOP, EVENT_RECORD, MEASUREMENT, VALVE_COMMAND,
+                               VOLTAGE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_plant.calibration import load_calibration
 from emv_plant.driver_node import DriverNode
 from emv_plant.fake_device import READY, make_tree
@@ -89,7 +91,7 @@ class Client(Node):
         return int(self.meas[-1].data[MEASUREMENT.i_n])
 
     def send(self, data, label=VOLTAGE_COMMAND.label):
-        msg = VOLTAGE_COMMAND.message()
+        msg = wire.message(VOLTAGE_COMMAND)
         msg.layout.dim[0].label = label
         msg.data = [float(x) for x in data]
         self.cmd.publish(msg)

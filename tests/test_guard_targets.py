@@ -34,7 +34,9 @@ import pytest
 import rclpy
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import EMV_QOS, VOLTAGE_COMMAND
+from emv_common import wire
+from emv_common.schema import VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 from emv_plant.calibration import load_calibration
 from emv_plant.fake_device import READY
 from emv_plant.guard import EXIT, STALL_MARGIN
@@ -185,7 +187,7 @@ def energize(root, commands, phase, timeout=60.0):
                 proc.send_signal(signal.SIGINT)
                 raise AssertionError(f'{phase}: outputs {outputs(root)}, not {duty}, {line} '
                                      f'{timeout} s after the start; {proc.communicate()[0]}')
-            pub.publish(VOLTAGE_COMMAND.pack((0.0, *u)))
+            pub.publish(wire.pack(VOLTAGE_COMMAND, (0.0, *u)))
             time.sleep(0.05)
     finally:
         node.destroy_node()

@@ -18,7 +18,9 @@ from std_msgs.msg import Float64MultiArray
 from emv_bringup.analysis import load
 from emv_bringup.live_node import LiveNode
 from emv_bringup.live_view import CHANNELS, LiveClient, layout
-from emv_common.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD
+from emv_common import wire
+from emv_common.schema import CYCLE_METRICS, EVENT_RECORD
+from emv_common.wire import EMV_QOS
 from emv_controller.controller_node import ControllerNode
 from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
@@ -28,8 +30,8 @@ LAYOUT = ROOT / 'docs' / 'foxglove_layout.json'
 SCRIPT = ROOT / 'scripts' / 'run_testbench.sh'
 
 
-def _same(live, wire):
-    return live is None if math.isnan(wire) else live == wire
+def _same(live, sent):
+    return live is None if math.isnan(sent) else live == sent
 
 
 def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
@@ -51,9 +53,9 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
     try:
         spin_until(ex, lambda: len(records) == 2, timeout=60)
         figures = (0.0, -1.0, 0.0, math.nan, math.nan, 3.1e-3, 2e-5, 180.0, 0.5, 0.0, 0.0)
-        metrics.publish(CYCLE_METRICS.pack(figures))
+        metrics.publish(wire.pack(CYCLE_METRICS, figures))
         records = [EVENT_RECORD.unpack(m) for m in records]
-        bad = EVENT_RECORD.pack(*records[0])
+        bad = wire.pack(EVENT_RECORD, *records[0])
         bad.layout.dim[1].label = 'k,n,t'
         time.sleep(0.01)                     # not skipped: 1 ms after the last event at most
         listener.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS).publish(bad)
@@ -72,9 +74,9 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
             assert len(event[name]) == len(rows)
             assert all(_same(x, row[i]) for x, row in zip(event[name], rows))
     samples = client.messages['/live/samples']
-    wire = [(h[0], h[1]) + row for h, rows in records for row in rows]
-    assert len(samples) == len(wire)
-    for s, w in zip(samples, wire):
+    sent = [(h[0], h[1]) + row for h, rows in records for row in rows]
+    assert len(samples) == len(sent)
+    for s, w in zip(samples, sent):
         assert all(_same(s[name], x) for name, x in
                    zip(('cycle', 'event') + EVENT_RECORD.samples.fields, w))
     (cycle,) = client.messages['/live/cycle_metrics']
@@ -94,7 +96,7 @@ def test_events_sooner_than_max_rate_are_skipped_unread(ros_context):
     spin_until(ex, lambda: pub.get_subscription_count() == 1)
     row = (0.0,) * len(EVENT_RECORD.samples.fields)
     for cycle in range(3):
-        pub.publish(EVENT_RECORD.pack((cycle,) + (0.0,) * 8, [row]))
+        pub.publish(wire.pack(EVENT_RECORD, (cycle,) + (0.0,) * 8, [row]))
     spin_until(ex, lambda: live.skipped == 2)
     assert live.view.sent['/live/event'] == 1 and live.status()['skipped_events'] == 2
     live.destroy_node()

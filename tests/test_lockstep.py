@@ -13,9 +13,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from emv_common import wire
 from emv_common import lockstep
-from emv_common.contract import (EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                 VOLTAGE_COMMAND)
+from emv_common.schema import FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 
 SPECIALS = (math.nan, -math.nan, math.inf, -math.inf, -0.0, 0.0, 5e-324, 1.7976931348623157e308)
 
@@ -89,7 +90,7 @@ def test_fixed_codec_of_each_contract_layout(layout):
     for _ in range(300):
         values = [rng.choice(SPECIALS) if rng.random() < 0.3 else rng.uniform(-1e3, 1e3)
                   for _ in range(layout.size)]
-        msg = layout.pack(values)
+        msg = wire.pack(layout, values)
         ref = serialize_message(msg)
         ours = codec.encode(values)
         assert len(ours) == len(ref) and all(a == b or a == 0 for a, b in zip(ours, ref))
@@ -127,7 +128,7 @@ def _exchange(ros_context, fast, monkeypatch, intra=False, n=300):
     """A ping node and an echo node in one context, spun by lockstep.spin until
     every message went round and a timer (the stock executor's part) fired."""
     import rclpy
-    from emv_common.contract import MEASUREMENT as M, VOLTAGE_COMMAND as V
+    from emv_common.schema import MEASUREMENT as M, VOLTAGE_COMMAND as V
     monkeypatch.setattr(lockstep, 'fast', fast)
     monkeypatch.setattr(lockstep, '_local', {})
     if intra:

@@ -4,8 +4,8 @@ unknown; never a soft figure for a hard impact."""
 
 import pytest
 
-from emv_common.contract import EVENT_RECORD
 from emv_common.parameters import check_specs
+from emv_common.schema import EVENT_RECORD
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop
 from emv_ilc.metrics import IMPACT_SHARE, IMPACT_TOLERANCE, measured_impact

@@ -10,8 +10,9 @@ from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                 VOLTAGE_COMMAND)
+from emv_common import wire
+from emv_common.schema import CLOCK, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 from emv_plant.parameters import check
 from emv_plant.plant import Plant
 from emv_plant.plant_node import PlantNode
@@ -39,10 +40,10 @@ class Client(Node):
         n = msg.data[MEASUREMENT.i_n]
         if self.schedule and n > self.answered:
             self.answered = n
-            self.pub.publish(VOLTAGE_COMMAND.pack((n,) + self.schedule(int(n))))
+            self.pub.publish(wire.pack(VOLTAGE_COMMAND, (n,) + self.schedule(int(n))))
 
     def send(self, data, label=VOLTAGE_COMMAND.label):
-        msg = VOLTAGE_COMMAND.message()
+        msg = wire.message(VOLTAGE_COMMAND)
         msg.layout.dim[0].label = label
         msg.data = data
         self.pub.publish(msg)

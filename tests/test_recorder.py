@@ -24,7 +24,9 @@ from rosgraph_msgs.msg import Clock
 from ruamel.yaml import YAML
 from std_msgs.msg import Float64MultiArray, String
 
-from emv_common.contract import CLOCK, DIAGNOSTICS, EMV_QOS, MEASUREMENT, PLANT_TRUTH, READY
+from emv_common import wire
+from emv_common.schema import CLOCK, DIAGNOSTICS, MEASUREMENT, PLANT_TRUTH, READY
+from emv_common.wire import EMV_QOS
 
 _SRC = Path(__file__).resolve().parents[1] / 'ros2_ws' / 'src'
 if str(_SRC / 'emv_bringup') not in sys.path:   # the sources under test, not an old install
@@ -73,7 +75,7 @@ class Publisher(Node):
         self.truth = self.create_publisher(Float64MultiArray, PLANT_TRUTH.topic, PUB_QOS)
         self.debug = self.create_publisher(String, '/debug/chatter', 10)
         self.pubs = (self.clock, self.meas, self.truth, self.debug)
-        self._clock, self._meas, self._truth = Clock(), MEASUREMENT.message(), PLANT_TRUTH.message()
+        self._clock, self._meas, self._truth = Clock(), wire.message(MEASUREMENT), wire.message(PLANT_TRUTH)
 
     def wait_matched(self, timeout=15.0):
         end = time.monotonic() + timeout
@@ -85,8 +87,8 @@ class Publisher(Node):
         stamp = self._clock.clock
         stamp.sec, stamp.nanosec = divmod(clock_ns(k), 1_000_000_000)
         self.clock.publish(self._clock)
-        self.meas.publish(MEASUREMENT.pack(measurement(k), self._meas))
-        self.truth.publish(PLANT_TRUTH.pack(truth(k), self._truth))
+        self.meas.publish(wire.pack(MEASUREMENT, measurement(k), msg=self._meas))
+        self.truth.publish(wire.pack(PLANT_TRUTH, truth(k), msg=self._truth))
         if k % 100 == 0:
             self.debug.publish(String(data=f'sample {k}'))
 

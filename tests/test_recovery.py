@@ -2,7 +2,8 @@
 
 import pytest
 
-from emv_common.contract import FEEDFORWARD, VALVE_COMMAND
+from emv_common import wire
+from emv_common.schema import FEEDFORWARD, VALVE_COMMAND
 from emv_controller.base import demagnetising_voltage, hold_voltage
 from emv_controller.recovery import Recovery
 from emv_plant.models import make_model
@@ -69,16 +70,16 @@ def test_a_forced_miss_through_the_nodes_is_caught_and_the_run_goes_on(ros_conte
     (plant, ctrl, lis), ex = graph(ros_context, controller='lqr', estimator='ekf')
     spin_until(ex, lambda: lis.pub_valve.get_subscription_count() >= 1 and
                lis.pub_ff.get_subscription_count() >= 1)
-    lis.pub_ff.publish(FEEDFORWARD.pack((0.0, -1.0), [(0.0,)], []))
-    lis.pub_valve.publish(VALVE_COMMAND.pack((0.0, -1.0, 0.0)))
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (0.0, -1.0), [(0.0,)], []))
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, -1.0, 0.0)))
     spin_until(ex, lambda: len(lis.records) == 1, timeout=60)
     header = lis.records[0][0]
     _, _, _, _, _, _, landed, recover_index, seat = header
     assert landed == 0.0 and recover_index > 0 and seat != 0.0
     assert plant.plant.sim.seat == seat and ctrl.runner.recoveries == 1
     event = -seat                         # leave the seat it was caught on, as designed
-    lis.pub_ff.publish(FEEDFORWARD.pack((1.0, event), [], []))
-    lis.pub_valve.publish(VALVE_COMMAND.pack((1.0, event, float(plant.plant.sim.n + 50))))
+    lis.pub_ff.publish(wire.pack(FEEDFORWARD, (1.0, event), [], []))
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (1.0, event, float(plant.plant.sim.n + 50))))
     spin_until(ex, lambda: len(lis.records) == 2, timeout=60)
     header = lis.records[1][0]
     assert header[1] == event and header[6] == 1.0 and plant.plant.sim.seat == event

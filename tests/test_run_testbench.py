@@ -16,7 +16,8 @@ from emv_bringup.analysis import load
 from emv_bringup.compare import main as compare_main
 from emv_bringup.replay import offline_ilc
 from emv_bringup.startup_check import check
-from emv_common.contract import EMV_QOS, PLANT_CONTACT, PLANT_TRUTH
+from emv_common.schema import PLANT_CONTACT, PLANT_TRUTH
+from emv_common.wire import EMV_QOS
 
 pytestmark = pytest.mark.slow
 SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'

@@ -13,9 +13,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import (CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
-                                 FEEDFORWARD, PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND)
+from emv_common import wire
 from emv_common.readiness import announce_ready
+from emv_common.schema import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD, PLANT_CONTACT,
+                               PLANT_TRUTH, VALVE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_ilc.ilc_supervisor_node import SupervisorNode, finished
 from emv_plant.plant_node import PlantNode
 from test_plant_node import spin_until
@@ -68,7 +70,7 @@ class StubController(Node):
             if time.monotonic() < self.dead_until:
                 return
             self.dead_until, self.waits_at = None, (0.0, 0.0, 4e-3, 0.0, 0.0, 0.0, 0.0, 1.0)
-        self.truth.publish(PLANT_TRUTH.pack(self.waits_at))
+        self.truth.publish(wire.pack(PLANT_TRUTH, self.waits_at))
 
     def _subscribe(self):
         if getattr(self, '_later', None) is not None:
@@ -98,20 +100,20 @@ class StubController(Node):
             n = n0 + k
             seat = -event if k < 2 else (0.0 if k < 35 else event)
             self.waits_at = (n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat)
-            self.truth.publish(PLANT_TRUTH.pack(self.waits_at))
+            self.truth.publish(wire.pack(PLANT_TRUTH, self.waits_at))
             y = -event * 4e-3 * math.cos(math.pi * k / 35) if k < 35 else event * 4e-3
             rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
                          y + 1e-5 if k > 30 else math.nan, math.nan))
-        self.contact.publish(PLANT_CONTACT.pack(((n0 + 34.5) * T, event * 0.2, event)))
+        self.contact.publish(wire.pack(PLANT_CONTACT, ((n0 + 34.5) * T, event * 0.2, event)))
         header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0, -1.0, event)
         if how == 'bad_shape':
-            msg = EVENT_RECORD.pack(header, rows)
+            msg = wire.pack(EVENT_RECORD, header, rows)
             msg.data = list(msg.data)[:-3]
             self.rec.publish(msg)
             return
-        self.rec.publish(EVENT_RECORD.pack(header, rows))
+        self.rec.publish(wire.pack(EVENT_RECORD, header, rows))
         if how == 'twice':
-            self.rec.publish(EVENT_RECORD.pack(header, rows))
+            self.rec.publish(wire.pack(EVENT_RECORD, header, rows))
 
 
 def run(ctx, stub_kwargs=None, **params):

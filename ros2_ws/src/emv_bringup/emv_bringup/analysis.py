@@ -17,8 +17,8 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emv_common.contract import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
-                                 MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, READY)
+from emv_common.schema import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
+                               PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_controller.base import seat_of
 from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
 from emv_plant.models import make_model

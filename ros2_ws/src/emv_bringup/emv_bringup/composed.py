@@ -23,8 +23,8 @@ import argparse
 import sys
 
 from emv_common import lockstep
-from emv_common.contract import MEASUREMENT, VOLTAGE_COMMAND
 from emv_common.node_tools import run_nodes
+from emv_common.schema import MEASUREMENT, VOLTAGE_COMMAND
 from emv_controller.controller_node import ControllerNode
 from emv_ilc.ilc_supervisor_node import SupervisorNode, finished, report_on_exit
 from emv_plant.plant_node import PlantNode

@@ -39,9 +39,11 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.load import Load
+from emv_common import wire
 from emv_common import domains
-from emv_common.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
-                                 FEEDFORWARD, MEASUREMENT, VOLTAGE_COMMAND)
+from emv_common.schema import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
+                               MEASUREMENT, VOLTAGE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_controller.base import PHASES
 
 __all__ = ['Graph', 'Result', 'SCENARIOS', 'corrupt_commands', 'main', 'run_scenario']
@@ -372,12 +374,12 @@ def corrupt_commands():
     """100 voltage commands no plant may apply, 20 of each kind."""
     out = []
     for k in range(20):
-        msgs = [VOLTAGE_COMMAND.pack((float(k), float('nan'), 0.0)),
-                VOLTAGE_COMMAND.pack((float(k), 0.0, float('inf'))),
-                VOLTAGE_COMMAND.pack((k + 0.5, 1.0, 1.0))]
-        wrong_label = VOLTAGE_COMMAND.pack((float(k), 1.0, 1.0))
+        msgs = [wire.pack(VOLTAGE_COMMAND, (float(k), float('nan'), 0.0)),
+                wire.pack(VOLTAGE_COMMAND, (float(k), 0.0, float('inf'))),
+                wire.pack(VOLTAGE_COMMAND, (k + 0.5, 1.0, 1.0))]
+        wrong_label = wire.pack(VOLTAGE_COMMAND, (float(k), 1.0, 1.0))
         wrong_label.layout.dim[0].label = 'n,u_u,u_l'
-        short = VOLTAGE_COMMAND.message()
+        short = wire.message(VOLTAGE_COMMAND)
         short.data = [float(k), 1.0]
         out += msgs + [wrong_label, short]
     return out

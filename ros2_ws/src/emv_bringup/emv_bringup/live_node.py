@@ -17,10 +17,11 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.live_view import LiveView
-from emv_common.contract import CYCLE_METRICS, EMV_QOS, EVENT_RECORD, FEEDFORWARD, FieldError
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.node_tools import declare_specs, run_node
 from emv_common.parameters import ParameterError, Spec, check_specs, finite
+from emv_common.schema import CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, FieldError
+from emv_common.wire import EMV_QOS
 
 __all__ = ['LiveNode', 'PARAMETERS', 'main']
 

@@ -28,7 +28,7 @@ import struct
 import sys
 import threading
 
-from emv_common.contract import CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD
+from emv_common.schema import CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD
 
 __all__ = ['CHANNELS', 'LiveClient', 'LiveView', 'layout']
 

@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 
-from emv_common.contract import EVENT_RECORD  # noqa: E402
+from emv_common.schema import EVENT_RECORD  # noqa: E402
 
 __all__ = ['plot_all', 'plot_cycles', 'plot_histogram', 'plot_learning_curve', 'plot_scorecard']
 

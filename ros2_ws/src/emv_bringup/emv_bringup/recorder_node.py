@@ -43,12 +43,12 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
 from emv_bringup.bag import Bag, BagError, qos_from_profile, subscription_policy
-from emv_common.contract import CLOCK
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import waiting_taker
 from emv_common.node_tools import declare_specs, wall_timer
 from emv_common.parameters import ParameterError, Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
+from emv_common.schema import CLOCK
 
 __all__ = ['PARAMETERS', 'RecorderNode', 'main', 'make_executor', 'spin_until_done']
 

@@ -34,7 +34,7 @@ def publish_bag(bag, rate=1.0, topics=None, wait=5.0):
     import rclpy
     from rclpy.duration import Duration
     from rclpy.node import Node
-    from emv_common.contract import EMV_QOS
+    from emv_common.wire import EMV_QOS
     rclpy.init()
     node = Node('replay')
     counts = {}

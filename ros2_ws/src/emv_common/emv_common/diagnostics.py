@@ -11,13 +11,26 @@ The status is published every ``period`` seconds and once more on request
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from emv_common.contract import DIAGNOSTICS
 from emv_common.node_tools import wall_timer
+from emv_common.schema import DIAGNOSTICS
 
-__all__ = ['Diagnostics', 'attach_diagnostics', 'flatten', 'health']
+__all__ = ['Diagnostics', 'attach_diagnostics', 'flatten', 'health', 'node_of', 'status_name']
 
 OK, WARN, ERROR = 'OK', 'WARN', 'ERROR'
 _LEVEL = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
+
+
+_SUFFIX = ': health'
+
+
+def status_name(node_name):
+    """The name of a node's health status: ``'<node>: health'``."""
+    return node_name + _SUFFIX
+
+
+def node_of(name):
+    """The node a status of :func:`status_name` belongs to (None for another name)."""
+    return name[:-len(_SUFFIX)] if name.endswith(_SUFFIX) else None
 
 
 def flatten(status, prefix=''):
@@ -70,7 +83,7 @@ class Diagnostics:
         msg = DiagnosticArray()
         msg.header.stamp = self.node.get_clock().now().to_msg()
         msg.status = [DiagnosticStatus(
-            level=_LEVEL[self.level], name=f'{self.node.get_name()}: health', message=message,
+            level=_LEVEL[self.level], name=status_name(self.node.get_name()), message=message,
             hardware_id=self.hardware_id,
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])]
         self._pub.publish(msg)

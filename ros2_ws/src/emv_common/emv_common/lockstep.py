@@ -45,6 +45,8 @@ from importlib import metadata
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
+from emv_common import wire
+
 __all__ = ['ArrayMessage', 'ArrayPublisher', 'ClockPublisher', 'InternalsChanged', 'RCLPY_VERSION',
            'array_subscription', 'check_internals', 'decode_array', 'encode_array', 'fast',
            'intra_process', 'spin', 'waiting_taker']
@@ -221,7 +223,7 @@ class _FixedCodec:
 # -- publishers and subscriptions ------------------------------------------------
 
 class ArrayPublisher:
-    """Publisher of one :class:`emv_common.contract.Layout` topic: ``publish(values)``."""
+    """Publisher of one :class:`emv_common.schema.Layout` topic: ``publish(values)``."""
 
     def __init__(self, node, layout, qos, event_callbacks=None):
         from std_msgs.msg import Float64MultiArray
@@ -238,19 +240,19 @@ class ArrayPublisher:
             self._local = _local.get(layout.topic)
             self._layout = codec.layout
         else:
-            self._msg = layout.message()
+            self._msg = wire.message(layout)
 
     def publish(self, values):
         """Publish ``values`` in field order (``FieldError`` for a wrong count)."""
         if self._fast:
             if len(values) != self.layout.size:
-                self.layout.pack(values)     # raises the FieldError
+                wire.pack(self.layout, values)     # raises the FieldError
             self._publish_raw(self._encode(values))
             if self._local:      # what a DDS reader would decode: doubles
                 msg = ArrayMessage(self._layout, tuple(map(float, values)))
                 _pending.extend((callback, msg) for callback in self._local)
         else:
-            self.pub.publish(self.layout.pack(values, self._msg))
+            self.pub.publish(wire.pack(self.layout, values, msg=self._msg))
 
 
 class ClockPublisher:

@@ -4,7 +4,7 @@ Discovery proves that an endpoint exists, not that the node behind it can
 serve it (a recorder's subscription to /emv/valve_command once satisfied the
 supervisor's gate while the controller's was not yet matched, and the first
 event was lost).  So each node, once its design is done and every endpoint
-is created, publishes one latched status on :data:`~emv_common.contract.READY`
+is created, publishes one latched status on :data:`~emv_common.schema.READY`
 (:func:`announce_ready`); a node that depends on another waits for that
 status (:class:`ReadyWatch`).  The status carries an instance id that is new
 at every start, so a waiter can tell a restarted node from the one it served.
@@ -25,8 +25,9 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from emv_common.contract import READY, READY_QOS
 from emv_common.node_tools import wall_timer
+from emv_common.schema import READY
+from emv_common.wire import READY_QOS
 
 __all__ = ['AGREED', 'MATCHED', 'ReadyWatch', 'announce_ready', 'disagreement']
 

@@ -18,12 +18,16 @@ from collections import namedtuple
 import numpy as np
 from scipy.optimize import brentq
 
+from emv_common.schema import MEASUREMENT
+
 __all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
            'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed', 'seat_of']
 
-#: one sensor sample: k = samples since release, t = plant time (s);
-#: phi_l / phi_u may be NaN where the bench has no flux sensor
-Sample = namedtuple('Sample', 'k t y i_l i_u phi_l phi_u')
+#: one sensor sample, /emv/measurement's fields with k = samples since the
+#: release in place of n; phi_l / phi_u may be NaN where the bench has no flux sensor
+Sample = namedtuple('Sample', ('k',) + MEASUREMENT.fields[1:])
+# keywords through __new__ itself: a third of the namedtuple's keyword call
+_new_sample = Sample.__new__
 
 #: ILC feedforward of one event: ``u_pre[k]`` for the catching coil from the
 #: release (k = 0) until the feedback switch (the last value holds beyond the
@@ -138,6 +142,10 @@ class EventController:
         """Return ``(u_l, u_u)`` (V, finite, within the supply) for ``sample``."""
         raise NotImplementedError
 
+    def skip(self, samples):
+        """``samples`` slots passed without a measurement, the last voltages held
+        (:class:`emv_controller.interface.ControllerCore`); nothing to propagate."""
+
     def release_voltage(self, s):
         """Voltage on the releasing (upper) coil for sample ``s``
         (:func:`demagnetising_voltage`)."""
@@ -161,7 +169,8 @@ class Mirrored:
         self.core.start(feedforward)
 
     def update(self, s):
-        u_l, u_u = self.core.update(Sample(s.k, s.t, -s.y, s.i_u, s.i_l, s.phi_u, s.phi_l))
+        u_l, u_u = self.core.update(_new_sample(Sample, k=s.k, t=s.t, y=-s.y, i_l=s.i_u,
+                                                i_u=s.i_l, phi_l=s.phi_u, phi_u=s.phi_l))
         return u_u, u_l
 
     def __getattr__(self, name):

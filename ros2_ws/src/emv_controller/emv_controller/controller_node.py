@@ -16,13 +16,14 @@ import time
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import (EMV_QOS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND,
-                                 VOLTAGE_COMMAND)
+from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import ArrayPublisher, array_subscription
 from emv_common.node_tools import declare_specs, leveled_log, run_node, wall_timer
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
+from emv_common.schema import EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop, Rejected
 
@@ -143,7 +144,7 @@ class ControllerNode(Node):
             self._publish_record(record)
 
     def _publish_record(self, rec):
-        self._rec_pub.publish(EVENT_RECORD.pack(rec.header(), rec.rows))
+        self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
         self.get_logger().info(self.loop.finished(rec))
 
     def _on_valve_command(self, msg):

@@ -12,8 +12,8 @@ import math
 import time
 from collections import Counter
 
-from emv_common.contract import MEASUREMENT, FieldError
 from emv_common.parameters import Spec, finite, one_of
+from emv_common.schema import MEASUREMENT, FieldError
 from emv_controller.estimators import ESTIMATORS
 from emv_controller.registry import (AUTO, OWN_OBSERVER, available, find_core,
                                      make_controller)

@@ -66,6 +66,15 @@ class ControllerCore(Protocol):
       sample, the bench's recovery catches the armature, the error is
       logged with the core's name and counted (``controller_error``).
 
+    * ``skip(samples)``, optional: on a real-time loop a missed deadline
+      skips slots, so the next sample's ``k`` is ``samples + 1`` past the
+      last one; the bench calls it before that :meth:`update`, the last
+      voltages having been held meanwhile.  A core whose observer
+      integrates the plant propagates it over those samples (without it the
+      estimate lags: on the fake device at 10 kHz it fell millimetres
+      behind within a flight).  :class:`emv_controller.base.EventController`
+      ignores it.
+
     Attributes the bench reads after every :meth:`update`:
 
     * ``phase``: one of ``release``, ``preset``, ``feedback``, ``landed``

@@ -181,6 +181,7 @@ class LQRObserverController(EventController):
         self._touched = False
         self._holding = False
         self._planned_landing = 0
+        self._last_u = (0.0, 0.0)
 
     def _state_from_estimate(self, x):
         # with zero inputs x_hat = Cd z, so z = Cd^-1 x_hat
@@ -310,7 +311,16 @@ class LQRObserverController(EventController):
             self.phase, self._holding, self._near = 'feedback', False, 0
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self._c0,
                         'y_d': y_d, 'y_r': y_r}
+        self._last_u = (u_l, u_u)
         return u_l, u_u
+
+    def skip(self, samples):
+        """Propagate the estimator over ``samples`` skipped slots with the last
+        voltages held.  The paper's observer takes the measured position as an
+        input every sample and is not propagated."""
+        if self.estimator is not None:
+            for _ in range(samples):
+                self.estimator.predict(*self._last_u)
 
     def closed_loop(self):
         """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).

@@ -14,8 +14,10 @@ import sys
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 
-from emv_common.contract import EMV_QOS, MEASUREMENT, VOLTAGE_COMMAND
+from emv_common import wire
 from emv_common.node_tools import run_node
+from emv_common.schema import MEASUREMENT, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 
 __all__ = ['OpenLoopNode', 'main']
 
@@ -35,9 +37,9 @@ class OpenLoopNode(Node):
         self.sent = 0
         self.done = False
         self._last_n = -1
-        self._cmd = VOLTAGE_COMMAND.message()
+        self._cmd = wire.message(VOLTAGE_COMMAND)
         self._pub = self.create_publisher(type(self._cmd), VOLTAGE_COMMAND.topic, EMV_QOS)
-        self.create_subscription(type(MEASUREMENT.message()), MEASUREMENT.topic,
+        self.create_subscription(type(wire.message(MEASUREMENT)), MEASUREMENT.topic,
                                  self._on_measurement, EMV_QOS)
 
     def _on_measurement(self, msg):
@@ -45,7 +47,7 @@ class OpenLoopNode(Node):
         if n <= self._last_n or self.done:
             return
         self._last_n = n
-        self._pub.publish(VOLTAGE_COMMAND.pack((n,) + self.u, self._cmd))
+        self._pub.publish(wire.pack(VOLTAGE_COMMAND, (n,) + self.u, msg=self._cmd))
         self.sent += 1
         self.done = self.samples and self.sent >= self.samples
 

@@ -333,7 +333,13 @@ class PositionFluxController(EventController):
         self._u_pre = tuple(feedforward.u_pre) if feedforward and len(feedforward.u_pre) else ()
         self._y_r = tuple(feedforward.y_r) if feedforward and len(feedforward.y_r) else ()
         self._prev = None
+        self._skipped = 0
         self._aim, self._rho, self._gain = -self.y_seat, 0.0, 0.0
+
+    def skip(self, samples):
+        """``samples`` slots skipped: the next prediction spans them (the
+        kinematics over the whole interval, the flux model sample by sample)."""
+        self._skipped += samples
 
     def desired_at(self, j):
         """Desired position (m) ``j`` samples after the switch (see :meth:`_plan`)."""
@@ -385,13 +391,18 @@ class PositionFluxController(EventController):
             v_hat, y_hat = 0.0, y
         else:
             y0, v0, a0, dz0, dl0, du0, yh0 = self._prev
-            a1 = self._acceleration(y, v0 + T * a0, cl, cu)
-            v_pred = v0 + 0.5 * T * (a0 + a1)
-            y_pred = y0 + T * v0 + T * T * (2.0 * a0 + a1) / 6.0
+            h = T * (1 + self._skipped)        # since the last sample (skipped slots)
+            a1 = self._acceleration(y, v0 + h * a0, cl, cu)
+            v_pred = v0 + 0.5 * h * (a0 + a1)
+            y_pred = y0 + h * v0 + h * h * (2.0 * a0 + a1) / 6.0
             ad = self._ad_lam
+            for _ in range(self._skipped):     # the flux over the skipped slots, v held
+                dl0 = ad[0] * dz0 + ad[1] * dl0 + ad[2] * v0 + self._bd_lam * du0
+                dz0 += T * v0
             lam_pred = self.lam_eq + ad[0] * dz0 + ad[1] * dl0 + ad[2] * v0 + self._bd_lam * du0
             v_hat = v_pred + self._l[0] * (y - y_pred) + self._l[1] * (lam - lam_pred)
-            yh_pred = yh0 + T * v0 + T * T * (2.0 * a0 + a1) / 6.0
+            yh_pred = yh0 + h * v0 + h * h * (2.0 * a0 + a1) / 6.0
+            self._skipped = 0
             y_hat = yh_pred + self.position_filter * (y - yh_pred)
         dz, dl = y + ys, lam - self.lam_eq
         u_u, y_d, y_r = 0.0, math.nan, math.nan

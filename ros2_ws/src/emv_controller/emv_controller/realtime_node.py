@@ -39,12 +39,13 @@ from collections import deque
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
-from emv_common.contract import (EMERGENCY_STOP, EMV_QOS, EVENT_RECORD, FEEDFORWARD,
-                                 MEASUREMENT, VALVE_COMMAND)
+from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.node_tools import declare_specs, leveled_log, run_hardware_node
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
+from emv_common.schema import EMERGENCY_STOP, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND
+from emv_common.wire import EMV_QOS
 from emv_controller import inner_loop
 from emv_controller.inner_loop import InnerLoop, Rejected
 from emv_controller.sample_publisher import SampleChannel
@@ -197,7 +198,7 @@ class RealtimeLoopNode(Node):
         while True:
             while records:
                 rec, line = records.popleft()
-                self._rec_pub.publish(EVENT_RECORD.pack(rec.header(), rec.rows))
+                self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
                 self.get_logger().info(line)
             if self._stop.is_set() and not self._thread.is_alive():
                 self._stopped_publishing.set()

@@ -72,12 +72,14 @@ class Recovery:
         self.seat = 0
         self._near = 0
 
-    def observe(self, y):
-        """Fold in one measured position (m)."""
-        predicted = self.y_hat + self.v_hat * self.t
+    def observe(self, y, samples=1):
+        """Fold in one measured position (m), ``samples`` sample periods after
+        the last one (more than one after slots a real-time loop skipped)."""
+        dt = self.t * samples
+        predicted = self.y_hat + self.v_hat * dt
         residual = y - predicted
         self.y_hat = predicted + self.alpha * residual
-        self.v_hat += self.beta * residual / self.t
+        self.v_hat += self.beta * residual / dt
         ys = self.model.y_seat
         if abs(self.y_hat) > ys:        # the seats stop it (a filter overshoots them)
             self.y_hat = math.copysign(ys, self.y_hat)

@@ -19,8 +19,8 @@ import os
 import struct
 import sys
 
-from emv_common.contract import (CLOCK, EMV_QOS, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
-                                 VOLTAGE_COMMAND)
+from emv_common.schema import CLOCK, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 
 __all__ = ['SampleChannel', 'main']
 

@@ -16,14 +16,18 @@ event of that direction, never inside one.
 
 import math
 
+from emv_common.schema import EVENT_RECORD
 from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage, seat_of
 from emv_controller.recovery import Recovery
 
 __all__ = ['EventRecord', 'ValveEventRunner', 'WrongState']
 
 OPEN, CLOSE = -1, 1
-# core signals that are positions or velocities: mirrored back for closing events
-_SIGNALS = ('y_hat', 'v_hat', 'y_d', 'y_r')
+_ROW, _HEADER = EVENT_RECORD.samples.row, EVENT_RECORD.header.row
+# the record's core signals (after the phase), positions or velocities: mirrored
+# back for closing events
+_NO_SIGNALS = dict.fromkeys(EVENT_RECORD.samples.fields[EVENT_RECORD.samples.i_phase + 1:],
+                            math.nan)
 
 
 class WrongState(ValueError):
@@ -45,9 +49,10 @@ class EventRecord:
         self.rows = []
 
     def header(self):
-        return (float(self.cycle), float(self.event), float(self.n_release),
-                float(self.switch_index), self.y_fb, self.v_fb, float(self.landed),
-                float(self.recover_index), float(self.seat))
+        return _HEADER(cycle=float(self.cycle), event=float(self.event),
+                       n_release=float(self.n_release), switch_index=float(self.switch_index),
+                       y_fb=self.y_fb, v_fb=self.v_fb, landed=float(self.landed),
+                       recover_index=float(self.recover_index), seat=float(self.seat))
 
 
 class ValveEventRunner:
@@ -82,6 +87,7 @@ class ValveEventRunner:
         #: the direction of the last event (the next alternating one is its opposite)
         self.last_event = initial_seat
         self._runner = None
+        self._skip = self._last_k = None
         self._landed_at = None
         #: the exception of a failed core, until :meth:`take_core_error`
         self.core_error = None
@@ -109,6 +115,8 @@ class ValveEventRunner:
                              'the valve is already there')
         self._runner = self.core if event == OPEN else Mirrored(self.core)
         self._runner.start(self.feedforward[event])
+        self._skip = getattr(self.core, 'skip', None)   # optional for a plug-in core
+        self._last_k = None
         self.record = EventRecord(cycle, event, n)
         self.last_event = event
         self._landed_at = None
@@ -149,9 +157,14 @@ class ValveEventRunner:
             self._follow = False
         if rec.recover_index >= 0:
             return self._recover(k, n, t, y, i_l, i_u, phi_l, phi_u)
-        self.recovery.observe(y)
+        # slots a real-time loop skipped since the last sample (0 in lock-step)
+        skipped = k - self._last_k - 1 if self._last_k is not None else 0
+        self._last_k = k
+        self.recovery.observe(y, 1 + skipped)
         core = self.core
         try:
+            if skipped > 0 and self._skip is not None:
+                self._skip(skipped)
             u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
             if not (math.isfinite(u_l) and math.isfinite(u_u)):
                 raise FloatingPointError(f'non-finite voltages ({u_l}, {u_u})')
@@ -159,9 +172,11 @@ class ValveEventRunner:
             return self._core_failed(err, k, n, t, y, i_l, i_u, phi_l, phi_u)
         sig = core.signals
         mirror = -rec.event   # +1 for opening, -1 for closing
-        row = [k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u, float(PHASES.index(core.phase))]
-        row += [mirror * sig.get(name, math.nan) for name in _SIGNALS]
-        rec.rows.append(row)
+        get, nan = sig.get, math.nan
+        rec.rows.append(_ROW(k=k, n=n, t=t, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l, phi_u=phi_u,
+                             u_l=u_l, u_u=u_u, phase=float(PHASES.index(core.phase)),
+                             y_hat=mirror * get('y_hat', nan), v_hat=mirror * get('v_hat', nan),
+                             y_d=mirror * get('y_d', nan), y_r=mirror * get('y_r', nan)))
         if core.phase != 'landed':
             self._landed_at = None          # (again) in flight
         elif self._landed_at is None:
@@ -181,8 +196,9 @@ class ValveEventRunner:
         event ends as a miss).  The error waits in :attr:`core_error`."""
         self.core_error = err
         rec = self.record
-        rec.rows.append([k, n, t, y, i_l, i_u, phi_l, phi_u, 0.0, 0.0,
-                         float(PHASES.index('recover')), math.nan, math.nan, math.nan, math.nan])
+        rec.rows.append(_ROW(k=k, n=n, t=t, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l, phi_u=phi_u,
+                             u_l=0.0, u_u=0.0, phase=float(PHASES.index('recover')),
+                             **_NO_SIGNALS))
         if self.recovery_samples:
             rec.recover_index = k + 1
             return (0.0, 0.0), None
@@ -197,8 +213,9 @@ class ValveEventRunner:
         """One sample of catching a missed armature (phase ``recover``)."""
         rec, rc = self.record, self.recovery
         u_l, u_u = rc.step(y, i_l, i_u)
-        rec.rows.append([k, n, t, y, i_l, i_u, phi_l, phi_u, u_l, u_u,
-                         float(PHASES.index('recover')), rc.y_hat, rc.v_hat, math.nan, math.nan])
+        rec.rows.append(_ROW(k=k, n=n, t=t, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l, phi_u=phi_u,
+                             u_l=u_l, u_u=u_u, phase=float(PHASES.index('recover')),
+                             **{**_NO_SIGNALS, 'y_hat': rc.y_hat, 'v_hat': rc.v_hat}))
         if rc.seat:
             self.recoveries += 1
             return (u_l, u_u), self._finish(False, rc.seat)

@@ -25,13 +25,15 @@ from rclpy.qos import DurabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64MultiArray
 
-from emv_common.contract import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EMV_QOS, EVENT_RECORD,
-                                 FEEDFORWARD, FieldError, MEASUREMENT, PLANT_CONTACT,
-                                 PLANT_TRUTH, VALVE_COMMAND, VOLTAGE_COMMAND)
-from emv_common.diagnostics import attach_diagnostics
+from emv_common import wire
+from emv_common.diagnostics import attach_diagnostics, node_of
 from emv_common.node_tools import declare_specs, run_node, wall_timer
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
+from emv_common.schema import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
+                               FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH, VALVE_COMMAND,
+                               VOLTAGE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_controller import inner_loop
 from emv_controller.base import seat_of
 from emv_ilc.learners import SETTINGS
@@ -240,7 +242,9 @@ class SupervisorNode(Node):
     def _on_diagnostics(self, msg):
         now = time.monotonic()
         for status in msg.status:
-            self._heard[status.name.rsplit(': ', 1)[0]] = now
+            node = node_of(status.name)
+            if node is not None:
+                self._heard[node] = now
 
     def _on_contact(self, msg):
         try:
@@ -496,11 +500,11 @@ class SupervisorNode(Node):
             self.get_logger().error(f'{err}: the controller keeps its own feedforward')
             ff = None
         if ff is not None:
-            self._ff.publish(FEEDFORWARD.pack((float(sup.cycle), float(event)),
+            self._ff.publish(wire.pack(FEEDFORWARD, (float(sup.cycle), float(event)),
                                               [(u,) for u in ff[0]], [(y,) for y in ff[1]]))
         cycle, event, n_start = sup.next_command()
         self._commanded = self._controllers()
-        self._valve.publish(VALVE_COMMAND.pack((float(cycle), float(event), float(n_start))))
+        self._valve.publish(wire.pack(VALVE_COMMAND, (float(cycle), float(event), float(n_start))))
         self._sent_at = time.monotonic()
 
     def _controllers(self):
@@ -509,7 +513,7 @@ class SupervisorNode(Node):
         return {bytes(i.endpoint_gid) for i in infos}
 
     def _publish_metrics(self, m):
-        self._metrics.publish(CYCLE_METRICS.pack([_wire(m[f]) for f in METRIC_FIELDS]))
+        self._metrics.publish(wire.pack(CYCLE_METRICS, [_wire(m[f]) for f in METRIC_FIELDS]))
         v, tt = m['contact_velocity'], m['travel_time']
         bound = m.get('contact_velocity_bound')
         impact = f'v_c = {v:+.4f} m/s' if v is not None else 'no impact' if bound is None else \

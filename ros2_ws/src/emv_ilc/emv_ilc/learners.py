@@ -23,7 +23,9 @@ Settings:
 import copy
 import math
 
-from emv_common.contract import EVENT_RECORD
+import numpy as np
+
+from emv_common.schema import EVENT_RECORD
 from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
@@ -33,7 +35,7 @@ from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_con
                             simulated_flux_response)
 from emv_plant.models import make_model
 
-__all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners']
+__all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners', 'series_from_switch']
 
 SETTINGS = ('best', 'paper', 'svd')
 # events simulated to calibrate the energy loop: length (a miss's, 20 ms) and
@@ -68,15 +70,28 @@ class DirectionLearner:
     def update(self, header, rows, metrics):
         """Learn from one event record and its metrics; return the learner's info."""
         m, k_fb = self.mirror, int(header[H.i_switch_index])
-        after = rows[k_fb:] if k_fb >= 0 else []
+        y, y_r = series_from_switch(rows, k_fb) if k_fb >= 0 else ([], [])
         v_c, t_c = metrics['contact_velocity'], metrics.get('contact_time')
         k_c = None if t_c is None else math.ceil(t_c / self.sample_time - 1e-9)
-        cycle = CycleData([m * r[S.i_y] for r in after], k_fb if k_fb >= 0 else None,
+        cycle = CycleData([m * v for v in y], k_fb if k_fb >= 0 else None,
                           m * header[H.i_y_fb], m * header[H.i_v_fb],
                           None if v_c is None else m * v_c, bool(metrics['landed']),
-                          [m * r[S.i_y_r] for r in after], k_c)
+                          [m * v for v in y_r], k_c)
         _, info = self.learner.update(cycle)
         return {k: v for k, v in info.items() if isinstance(v, (int, float, str, bool))}
+
+
+def series_from_switch(rows, k_fb):
+    """Position and reference at every sample from ``k_fb`` on.  A real-time
+    loop's skipped slots leave samples out of a record: they are interpolated
+    over k, so sample j of the series is always j samples after the switch."""
+    after = [r for r in rows if r[S.i_k] >= k_fb]
+    ks = [r[S.i_k] for r in after]
+    if not after or ks[-1] - ks[0] == len(ks) - 1:      # no gaps: the rows as they are
+        return [r[S.i_y] for r in after], [r[S.i_y_r] for r in after]
+    dense = np.arange(ks[0], ks[-1] + 1)
+    return tuple(np.interp(dense, ks, [r[i] for r in after]).tolist()
+                 for i in (S.i_y, S.i_y_r))
 
 
 class EnergyLearner:

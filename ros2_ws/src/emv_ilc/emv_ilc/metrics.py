@@ -10,7 +10,7 @@ leaving instant from the measured seat.
 import bisect
 import math
 
-from emv_common.contract import CYCLE_METRICS, EVENT_RECORD
+from emv_common.schema import CYCLE_METRICS, EVENT_RECORD
 from emv_controller.base import LANDED_GAP
 
 __all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time', 'measured_impact']

@@ -5,8 +5,9 @@ Per sample (:meth:`Driver.read`): beat the guard's heartbeat and toggle the
 heartbeat line (each if there is one), read the ADC channels, calibrate,
 check the safety limits, re-apply the held command with the newly measured
 supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
-CONTRACT.md (``t``: the instant it was taken, from the first sample, so a
-skipped slot shows; NaN for flux that is not measured).  The caller
+CONTRACT.md (``n``: the slot it was taken in, ``t``: the instant, both from
+the first sample, so a skipped slot shows as a gap in ``n``; NaN for flux
+that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -21,6 +22,7 @@ import os
 from collections import Counter
 
 from emv_common.parameters import ParameterError, check_specs
+from emv_common.schema import MEASUREMENT
 from emv_plant.calibration import OPTIONAL, REQUIRED, load_calibration
 from emv_plant.driver_parameters import FLUX_SOURCES, PARAMETERS
 from emv_plant.gpio import make_line
@@ -188,7 +190,12 @@ class Driver:
         if self._last_tick is not None:
             self.period.add(now - self._last_tick)
         self._last_tick = now
-        self._taken[self.n % _LATENCY_WINDOW] = now
+        if self._t0 is None:
+            self._t0 = now
+        # the slot the sample was taken in, so slots the caller skipped (missed
+        # deadlines) leave their indices out and the controller sees the gap
+        n = max(self.n, round((now - self._t0) / self.sample_time))
+        self._taken[n % _LATENCY_WINDOW] = now
         x = dict(zip(self.quantities, (c(v) for c, v in zip(self._cal, volts))))
         y, i_l, i_u = x['position'], x['current_l'], x['current_u']
         self.supply = x.get('supply', self.p['supply_voltage'])
@@ -203,11 +210,9 @@ class Driver:
         else:
             phi_l = phi_u = math.nan
         self._output()
-        n = self.n
-        self.n += 1
-        if self._t0 is None:
-            self._t0 = now
-        return (float(n), now - self._t0, y, i_l, i_u, phi_l, phi_u)
+        self.n = n + 1
+        return MEASUREMENT.row(n=float(n), t=now - self._t0, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l,
+                               phi_u=phi_u)
 
     # -- command --------------------------------------------------------------
 

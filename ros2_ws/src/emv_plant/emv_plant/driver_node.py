@@ -27,9 +27,11 @@ import traceback
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
-from emv_common.contract import EMERGENCY_STOP, EMV_QOS, FieldError, MEASUREMENT, VOLTAGE_COMMAND
+from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.node_tools import declare_specs, run_hardware_node
+from emv_common.schema import EMERGENCY_STOP, FieldError, MEASUREMENT, VOLTAGE_COMMAND
+from emv_common.wire import EMV_QOS
 from emv_plant.driver import PARAMETERS, Driver, check
 from emv_plant.heartbeat import GuardLost, Link
 from emv_plant.plant import Rejected
@@ -60,7 +62,7 @@ class DriverNode(Node):
                              f'{err}') from None
         self.diagnostics = attach_diagnostics(self, self.status)
         self._meas_pub = self.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
-        self._meas_msg = MEASUREMENT.message()
+        self._meas_msg = wire.message(MEASUREMENT)
         self.create_subscription(Float64MultiArray, VOLTAGE_COMMAND.topic, self._on_command,
                                  EMV_QOS)
         self.create_subscription(Bool, EMERGENCY_STOP, self._on_emergency_stop, EMV_QOS)
@@ -86,7 +88,7 @@ class DriverNode(Node):
             return self.driver.read(now)
 
     def _publish(self, m, _):
-        self._meas_pub.publish(MEASUREMENT.pack(m, self._meas_msg))
+        self._meas_pub.publish(wire.pack(MEASUREMENT, m, msg=self._meas_msg))
 
     def _sample_loop(self):
         try:

@@ -46,7 +46,7 @@ class SimulatedHardware:
         self.plant.hold(n, u_l, u_u)
 
     def truth(self):
-        """``(n, t, y, v, phi_l, phi_u, f_gas, seat)`` of CONTRACT.md."""
+        """The simulator's :data:`~emv_common.schema.PLANT_TRUTH` row."""
         return self.plant.sim.truth()
 
     def status(self):

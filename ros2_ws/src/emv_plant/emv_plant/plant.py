@@ -5,6 +5,7 @@ sensors, and the command rules of CONTRACT.md (lock-step and real time).
 import math
 from collections import Counter, deque
 
+from emv_common.schema import MEASUREMENT
 from emv_plant.actuator import Actuator
 from emv_plant.models import make_model
 from emv_plant.models.base import SCALE_NAMES
@@ -65,14 +66,16 @@ class Plant:
         self._measurement = None
 
     def measurement(self):
-        """``(n, t, y, i_l, i_u, phi_l, phi_u)`` read at the current sample.
+        """The :data:`~emv_common.schema.MEASUREMENT` row read at the current sample.
 
         The reading (and its noise) is drawn once per sample, so a re-published
         sample is the same message.
         """
         if self._measurement is None or self._measurement[0] != self.sim.n:
             sim = self.sim
-            self._measurement = (float(sim.n), sim.t) + self.sensors.read(sim.state)
+            y, i_l, i_u, phi_l, phi_u = self.sensors.read(sim.state)
+            self._measurement = MEASUREMENT.row(n=float(sim.n), t=sim.t, y=y, i_l=i_l, i_u=i_u,
+                                                phi_l=phi_l, phi_u=phi_u)
         return self._measurement
 
     def _voltages(self, u_l, u_u):

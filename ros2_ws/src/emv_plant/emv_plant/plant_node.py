@@ -17,13 +17,14 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
-from emv_common.contract import (CLOCK, EMV_QOS, FieldError, MEASUREMENT, PLANT_CONTACT,
-                                 PLANT_TRUTH, VOLTAGE_COMMAND)
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import ArrayPublisher, ClockPublisher, array_subscription
 from emv_common.node_tools import declare_specs, run_node, wall_timer
 from emv_common.parameters import ParameterError, check_one
 from emv_common.readiness import announce_ready
+from emv_common.schema import (CLOCK, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
+                               VOLTAGE_COMMAND)
+from emv_common.wire import EMV_QOS
 from emv_plant.models.base import SCALE_NAMES
 from emv_plant.parameters import PARAMETERS, check
 from emv_plant.plant import Plant, Rejected

@@ -31,6 +31,8 @@ from collections import namedtuple
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from emv_common.schema import PLANT_TRUTH
+
 __all__ = ['Contact', 'Simulator', 'rk4_step']
 
 #: one impact on a seat: time (s), velocity (m/s, signed), seat (+1 upper, -1 lower)
@@ -297,8 +299,8 @@ class Simulator:
         return self.model.currents(self.state)
 
     def truth(self):
-        """``(n, t, y, v, phi_l, phi_u, f_gas, seat)`` as in CONTRACT.md."""
+        """The true state as a :data:`~emv_common.schema.PLANT_TRUTH` row."""
         s = self.state
         phi_l, phi_u = self.model.fluxes(s)
-        return (self.n, self.t, s[0], s[1], phi_l, phi_u, self.gas_force(s[0]),
-                float(self.seat))
+        return PLANT_TRUTH.row(n=self.n, t=self.t, y=s[0], v=s[1], phi_l=phi_l, phi_u=phi_u,
+                               f_gas=self.gas_force(s[0]), seat=float(self.seat))

@@ -1,25 +1,22 @@
-"""The wire contract of ../shared/CONTRACT.md: topic names, field layouts, QoS.
+"""The wire contract of ../shared/CONTRACT.md as data: topic names, field layouts.
 
-Every node imports its topics from here; no topic name or field index is
+Every node takes its topics from here; no topic name or field order is
 written anywhere else.  Every ``/emv/*`` array is a
 ``std_msgs/msg/Float64MultiArray`` whose ``layout.dim[0].label`` is the
 comma-separated field list, so a bag is self-describing.
 
-Importable without ROS: the layouts, their field indices and ``unpack`` (of
-any object with a Float64MultiArray's ``data`` and ``layout.dim``, a bag
-reader's too) need no rclpy, so the ROS-free cores (metrics, learners,
-analysis) can use them.  ``rclpy`` and ``std_msgs`` are imported where a
-message or a QoS profile is built: in :meth:`Layout.message` and
-:meth:`SegmentedLayout.pack`, and on first access of :data:`EMV_QOS` and
-:data:`READY_QOS` (module ``__getattr__``, PEP 562).
+No ROS here: the layouts, their field indices, their row builders
+(``row(**fields)``: every row the code builds comes from one) and ``unpack``
+(of any object with a Float64MultiArray's ``data`` and ``layout.dim``, a bag
+reader's too) serve the ROS-free cores.  Building messages and the QoS
+profiles are in :mod:`emv_common.wire`.
 """
 
-import functools
 import math
 
-__all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMERGENCY_STOP', 'EMV_QOS', 'EVENT_RECORD',
+__all__ = ['CLOCK', 'CYCLE_METRICS', 'DIAGNOSTICS', 'EMERGENCY_STOP', 'EVENT_RECORD',
            'FEEDFORWARD', 'FieldError', 'Layout', 'MEASUREMENT', 'PLANT_CONTACT', 'PLANT_TRUTH',
-           'READY', 'READY_QOS', 'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
+           'READY', 'SegmentedLayout', 'VALVE_COMMAND', 'VOLTAGE_COMMAND']
 
 CLOCK = '/clock'
 #: every node's health, diagnostic_msgs/msg/DiagnosticArray (the ROS convention)
@@ -33,26 +30,6 @@ EMERGENCY_STOP = '/emv/emergency_stop'
 READY = '/emv/ready'
 
 
-@functools.cache
-def _qos(name):
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    if name == 'EMV_QOS':
-        # every /emv/* topic: RELIABLE, KEEP_LAST, VOLATILE (depth >= 10)
-        return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                          depth=1000, durability=DurabilityPolicy.VOLATILE)
-    # READY_QOS, latched: a node that starts later still gets every live node's last
-    # status (a publisher sends one; the depth is the reader's, which holds one per node)
-    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def __getattr__(name):
-    """``EMV_QOS`` and ``READY_QOS``, built (and rclpy imported) on first access."""
-    if name in ('EMV_QOS', 'READY_QOS'):
-        return _qos(name)
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
-
-
 class FieldError(ValueError):
     """A message does not match its topic's layout; ``cause`` names why."""
 
@@ -61,8 +38,28 @@ class FieldError(ValueError):
         self.cause = cause
 
 
+def _row_builder(fields):
+    """A function of keyword-only ``fields`` returning their values as a tuple
+    in that order.
+
+    Generated from the field names, as ``collections.namedtuple`` generates
+    its constructor: rows are built every sample, and a plain function's
+    keyword call costs 0.2 us here where a namedtuple's costs 0.8 us.
+    """
+    if not all(f.isidentifier() for f in fields):
+        raise ValueError(f'field names must be identifiers: {fields}')
+    names = ', '.join(fields)
+    scope = {}
+    exec(f'def row(*, {names}):\n    return ({names},)', scope)  # noqa: S102 (names checked)
+    return scope['row']
+
+
 class Layout:
-    """One Float64MultiArray topic: its name and ordered fields."""
+    """One Float64MultiArray topic (or segment): its name and ordered fields.
+
+    ``i_<field>`` is a field's index; ``row`` builds one row from keywords,
+    so ``MEASUREMENT.row(n=..., t=..., ...)`` is a tuple in the wire's order.
+    """
 
     def __init__(self, topic, fields):
         self.topic = topic
@@ -71,24 +68,7 @@ class Layout:
         self.size = len(self.fields)
         for i, name in enumerate(self.fields):
             setattr(self, 'i_' + name, i)
-
-    def message(self):
-        """A new message with this layout and zeroed data (reuse it to publish)."""
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=self.label, size=self.size,
-                                              stride=self.size)]
-        msg.data = [0.0] * self.size
-        return msg
-
-    def pack(self, values, msg=None):
-        """Fill ``msg`` (or a new message) with ``values`` in field order."""
-        if len(values) != self.size:
-            raise FieldError('field_count', f'{self.topic} needs {self.size} values '
-                             f'({self.label}), got {len(values)}')
-        msg = msg or self.message()
-        msg.data = values
-        return msg
+        self.row = _row_builder(self.fields)
 
     def unpack(self, msg, finite=True):
         """Validated data of ``msg`` as a tuple of floats.
@@ -130,26 +110,6 @@ class SegmentedLayout:
         self.header = Layout(topic, self.segments[0][1])
         for name, fields in self.segments[1:]:
             setattr(self, name, Layout(topic, fields))
-
-    def pack(self, header, *tables):
-        """Message from the header values and one list of rows per further segment."""
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-        msg = Float64MultiArray()
-        data = list(header)
-        if len(data) != self.header.size:
-            raise FieldError('field_count', f'{self.topic} header needs {self.header.size} '
-                             f'values ({self.labels[0]}), got {len(data)}')
-        dims = [MultiArrayDimension(label=self.labels[0], size=1, stride=self.header.size)]
-        for (name, fields), label, rows in zip(self.segments[1:], self.labels[1:], tables):
-            for row in rows:
-                if len(row) != len(fields):
-                    raise FieldError('field_count', f'{self.topic} {name}: row of {len(row)} '
-                                     f'values, expected {len(fields)} ({label})')
-                data.extend(row)
-            dims.append(MultiArrayDimension(label=label, size=len(rows), stride=len(fields)))
-        msg.layout.dim = dims
-        msg.data = data
-        return msg
 
     def unpack(self, msg):
         """``(header, table, ...)`` of ``msg``; raises :class:`FieldError`."""

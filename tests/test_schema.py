@@ -1,5 +1,6 @@
-"""The wire contract's layouts serve the ROS-free cores without ROS, and ROS
-is imported only where the graph meets the wire."""
+"""The contract's schema serves the ROS-free cores without ROS, ROS is
+imported only where the graph meets the wire, and every row is built from
+the schema."""
 
 import ast
 import subprocess
@@ -10,7 +11,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from emv_common import contract
+from emv_common import schema
 
 _ROS = {'rclpy', 'std_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'builtin_interfaces',
         'rcl_interfaces'}
@@ -31,7 +32,7 @@ _WITHOUT_ROS = textwrap.dedent(f'''
 def test_the_ros_free_cores_import_without_rclpy():
     code = _WITHOUT_ROS + textwrap.dedent('''
         import emv_ilc.supervisor, emv_ilc.learners, emv_bringup.analysis
-        from emv_common.contract import MEASUREMENT
+        from emv_common.schema import MEASUREMENT
         assert 'rclpy' not in sys.modules and 'std_msgs' not in sys.modules
         print(MEASUREMENT.label)
     ''')
@@ -93,19 +94,51 @@ def test_every_core_module_imports_without_rclpy():
 
 def test_unpack_takes_any_float64multiarray_shaped_object():
     """A bag reader's message is not rclpy's class: unpack reads data and layout."""
-    dim = SimpleNamespace(label=contract.VOLTAGE_COMMAND.label, size=3, stride=3)
+    dim = SimpleNamespace(label=schema.VOLTAGE_COMMAND.label, size=3, stride=3)
     msg = SimpleNamespace(data=[4.0, 12.5, 0.0], layout=SimpleNamespace(dim=[dim]))
-    assert contract.VOLTAGE_COMMAND.unpack(msg) == (4.0, 12.5, 0.0)
+    assert schema.VOLTAGE_COMMAND.unpack(msg) == (4.0, 12.5, 0.0)
     msg.data[1] = float('nan')
-    with pytest.raises(contract.FieldError, match='non-finite'):
-        contract.VOLTAGE_COMMAND.unpack(msg)
+    with pytest.raises(schema.FieldError, match='non-finite'):
+        schema.VOLTAGE_COMMAND.unpack(msg)
 
 
-def test_the_qos_profiles_are_built_once_on_first_use():
+def test_the_wire_module_holds_the_qos_and_builds_what_unpack_reads():
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-    assert contract.EMV_QOS is contract.EMV_QOS
-    assert contract.EMV_QOS.reliability == ReliabilityPolicy.RELIABLE
-    assert contract.EMV_QOS.durability == DurabilityPolicy.VOLATILE
-    assert contract.READY_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
-    with pytest.raises(AttributeError, match='NO_SUCH_QOS'):
-        contract.NO_SUCH_QOS  # noqa: B018
+
+    from emv_common import wire
+    assert wire.EMV_QOS.reliability == ReliabilityPolicy.RELIABLE
+    assert wire.EMV_QOS.durability == DurabilityPolicy.VOLATILE
+    assert wire.EMV_QOS.depth >= 10                       # CONTRACT.md
+    assert wire.READY_QOS.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    row = schema.MEASUREMENT.row(n=3.0, t=3e-4, y=4e-3, i_l=0.0, i_u=1.5, phi_l=0.0, phi_u=0.2)
+    assert schema.MEASUREMENT.unpack(wire.pack(schema.MEASUREMENT, row)) == row
+    rec = schema.EVENT_RECORD
+    header = rec.header.row(**{f: float(i) for i, f in enumerate(rec.header.fields)})
+    samples = [rec.samples.row(**dict.fromkeys(rec.samples.fields, float(k))) for k in range(3)]
+    assert rec.unpack(wire.pack(rec, header, samples)) == (header, samples)
+    with pytest.raises(schema.FieldError, match='needs 3 values'):
+        wire.pack(schema.VOLTAGE_COMMAND, (1.0, 2.0))
+
+
+def test_rows_take_the_schema_field_order():
+    """A row built by keywords lands on the wire in the layout's order."""
+    row = schema.VOLTAGE_COMMAND.row(u_u=2.0, n=7.0, u_l=1.0)
+    assert row == (7.0, 1.0, 2.0) and row[schema.VOLTAGE_COMMAND.i_u_u] == 2.0
+    with pytest.raises(TypeError, match='u_u'):
+        schema.VOLTAGE_COMMAND.row(n=7.0, u_l=1.0)
+    with pytest.raises(TypeError):
+        schema.VOLTAGE_COMMAND.row(7.0, 1.0, 2.0)          # by position: refused
+    truth = schema.PLANT_TRUTH
+    assert truth.row(**{f: i for i, f in enumerate(reversed(truth.fields))}) == tuple(
+        range(truth.size - 1, -1, -1))
+
+
+def test_the_sample_paths_take_the_measurement_fields():
+    """What reads a measurement by position names its fields as the schema does."""
+    import inspect
+
+    from emv_controller.base import Sample
+    from emv_controller.valve_event import ValveEventRunner
+    fields = schema.MEASUREMENT.fields
+    assert tuple(inspect.signature(ValveEventRunner.step).parameters)[1:] == fields
+    assert Sample._fields == ('k',) + fields[1:]
