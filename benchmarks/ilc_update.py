@@ -1,8 +1,7 @@
 """Benchmark of the SVD ILC (emv_ilc.learning): per-cycle update and design time.
 
-Run ``python benchmarks/ilc_update.py [--json PATH] [--updates N] [--repeats R]``
-in a shell that sourced ``scripts/env.sh`` (or from the checkout: the source
-packages are put on ``sys.path`` if they are not importable).  A few seconds.
+Run ``scripts/with_env.sh python benchmarks/ilc_update.py [--json PATH]
+[--updates N] [--repeats R]`` (the installed packages).  A few seconds.
 
 For each size (N window samples, M inputs; the default (20, 50) first, then
 up to N, M = 200) the learner is designed around the seed 000 LQR loop on
@@ -33,11 +32,6 @@ import time
 # loaded 2-core machine, 10-100x outliers); a bench computer would pin it too
 for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(var, '1')
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for pkg in ('emv_plant', 'emv_controller', 'emv_ilc'):
-    path = os.path.join(ROOT, 'ros2_ws', 'src', pkg)
-    if path not in sys.path:
-        sys.path.insert(0, path)
 
 import numpy as np  # noqa: E402
 

@@ -1,9 +1,7 @@
 """Benchmark of the compiled plant sample (emv_plant.kernels) beside the pure-Python one.
 
-Run ``python benchmarks/plant_kernels.py [--json PATH] [--events N]`` from
-the checkout (the source package is put on ``sys.path`` if it is not
-importable; with the venv's python, or in a shell that sourced
-``scripts/env.sh``).  Half a minute on 2 cores.
+Run ``scripts/with_env.sh python benchmarks/plant_kernels.py [--json PATH]
+[--events N]`` (the installed packages).  Half a minute on 2 cores.
 
 For each model of ``emv_plant.models.MODELS`` and ``chung2007`` with eddy
 currents, at 0.1 ms and 0.05 ms samples: ``events`` (20) free-flight valve
@@ -28,16 +26,8 @@ import statistics
 import sys
 import time
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
-_SRC = os.path.join(ROOT, 'ros2_ws', 'src', 'emv_plant')
-try:
-    import emv_plant  # noqa: F401
-except ImportError:
-    sys.path.insert(0, _SRC)
-
-from emv_plant.models import MODELS, make_model  # noqa: E402
-from emv_plant.simulator import Simulator  # noqa: E402
+from emv_plant.models import MODELS, make_model
+from emv_plant.simulator import Simulator
 
 #: lower-coil voltage (V) that lands each model within the event (plant_loop.py's)
 LANDING_U_L = {'hoffmann2003': 110.0, 'hoffmann2003_printed': 200.0,

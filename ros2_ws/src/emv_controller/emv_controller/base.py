@@ -21,7 +21,9 @@ from scipy.optimize import brentq
 from emv_common.schema import MEASUREMENT
 
 __all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
-           'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed', 'seat_of']
+           'CurrentLimit', 'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed',
+           'limit_current',
+           'seat_of']
 
 #: one sensor sample, /emv/measurement's fields with k = samples since the
 #: release in place of n; phi_l / phi_u may be NaN where the bench has no flux sensor
@@ -77,6 +79,52 @@ def demagnetising_voltage(model, i, gap, sample_time, supply):
     lam = model.flux_from_current(i, max(gap, 0.0))
     u = -lam / sample_time + 0.5 * model.coil_resistance() * i
     return max(-supply, min(0.0, u))
+
+
+def limit_current(model, u, i, gap, sample_time, i_max):
+    """Coil voltage ``u`` (V) kept from driving the coil's current ``i`` (A, at
+    air gap ``gap``, m) beyond plus or minus ``i_max`` by the next sample: the
+    flux one sample on, ``phi(i) + T (u - R i)``, stays within the fluxes of
+    plus and minus ``i_max`` at this gap (the model's static map), so the
+    current stops there while the gap holds.  A demagnetising voltage held a
+    sample too long drives the current negative, an attracting one past a
+    trip; a gap that opens within the sample raises the current at a held
+    flux, so ``i_max`` leaves a margin below a trip."""
+    g = max(gap, 0.0)
+    phi_max = model.flux_from_current(i_max, g)
+    a = min(abs(i), i_max)
+    phi = math.copysign(model.flux_from_current(a, g), i)
+    drop = model.coil_resistance() * math.copysign(a, i)
+    return min(max(u, drop - (phi_max + phi) / sample_time), drop + (phi_max - phi) / sample_time)
+
+
+class CurrentLimit:
+    """:func:`limit_current` for every sample of a loop, skipped (the voltage as
+    asked) while no voltage within ``supply`` can bring the current to
+    ``i_max`` within a sample: the map costs 5 us a sample, most of a 20 kHz
+    loop's slack.  The bound takes the smallest incremental inductance the
+    model has below ``i_max`` (the widest gap, at ``i_max``)."""
+
+    def __init__(self, model, sample_time, supply, i_max):
+        self.model, self.sample_time, self.i_max = model, float(sample_time), float(i_max)
+        self.resistance = model.coil_resistance()
+        g = 2.0 * model.y_seat
+        l_min = (model.flux_from_current(i_max, g)
+                 - model.flux_from_current(0.9 * i_max, g)) / (0.1 * i_max)
+        #: A below which no sample reaches ``i_max`` (the most one sample can
+        #: change the current: the supply plus the drop over that inductance)
+        self.reach = i_max - (supply + self.resistance * i_max) * sample_time / l_min
+
+    def voltages(self, u_l, u_u, y, i_l, i_u):
+        """``(u_l, u_u)`` (V) for the coils carrying ``i_l``, ``i_u`` (A) at
+        position ``y`` (m)."""
+        reach = self.reach
+        if abs(i_l) < reach and abs(i_u) < reach:
+            return u_l, u_u
+        m, T, i_max = self.model, self.sample_time, self.i_max
+        g_l, g_u = m.gaps(min(max(y, -m.y_seat), m.y_seat))
+        return (limit_current(m, u_l, i_l, g_l, T, i_max),
+                limit_current(m, u_u, i_u, g_u, T, i_max))
 
 
 def hold_voltage(model, margin=1.5):

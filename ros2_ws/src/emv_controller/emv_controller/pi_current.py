@@ -28,14 +28,14 @@ current loop of bandwidth ``w_c = current_bandwidth / T`` at every gap and
 current, where a fixed-gain PI would see ``L/R`` vary tenfold.  The
 integral ``K_I,i = R w_c`` removes the residual; it stops while the voltage
 is clipped.  Preset, switch, landing: as
-:class:`emv_controller.flatness.EndControl`.  Applies to the models of
+:class:`emv_controller.end_control.EndControl`.  Applies to the models of
 Eq. (1) (``chung2007``).
 """
 
 import math
 
 from emv_controller.flat_trajectory import DURATION
-from emv_controller.flatness import EndControl
+from emv_controller.end_control import EndControl
 
 __all__ = ['PICurrentController']
 
@@ -64,11 +64,11 @@ class PICurrentController(EndControl):
         Reference trajectory, preset and filter, as for
         :class:`emv_controller.flatness.FlatnessController`.
     held_plan : bool
-        Also plan an event from a held seat (:class:`~emv_controller.flatness.EndControl`).
+        Also plan an event from a held seat (:class:`~emv_controller.end_control.EndControl`).
         On by default: with the paper's plan the PI arrives there too slowly,
         lags its reference and stalls 0.3 mm short of the seat.
 
-    ``signals``: those of :class:`~emv_controller.flatness.EndControl` plus
+    ``signals``: those of :class:`~emv_controller.end_control.EndControl` plus
     ``i_cmd`` (current command, A).
     """
 

@@ -29,10 +29,10 @@ Run: ``ros2 run emv_controller realtime_loop --ros-args -p hardware:=driver
 """
 
 import os
+import queue
 import subprocess
 import sys
 import threading
-import time
 import traceback
 from collections import deque
 
@@ -47,6 +47,7 @@ from emv_common.readiness import announce_ready
 from emv_common.schema import EMERGENCY_STOP, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND
 from emv_common.wire import EMV_QOS
 from emv_controller import inner_loop
+from emv_controller.base import CurrentLimit
 from emv_controller.inner_loop import InnerLoop, Rejected
 from emv_controller.sample_publisher import SampleChannel
 from emv_plant.hardware import HARDWARE
@@ -62,16 +63,17 @@ LOOP_PARAMETERS = (
     Spec('spin_time', SPIN, '[0, 0.01] s', finite(0.0, 0.01),
          'the last stretch before each deadline that is busy-waited, not slept'),
     Spec('priority', 0, 'integer in [0, 99]', lambda x: type(x) is int and 0 <= x <= 99,
-         'SCHED_FIFO priority of the loop thread alone (0: leave it as it is); the '
-         'publisher and executor threads keep theirs'),
+         'SCHED_FIFO priority of the loop thread (0: leave every thread as it is); the '
+         'executor and the record publisher run one below it'),
     Spec('publish_samples', True, 'true | false', one_of(True, False),
          'publish measurement and voltage command (and truth) every sample; false: only '
          'event records leave the loop (they hold every sample of an event)'),
 )
 # the GIL switch interval (s): another thread never holds the loop off longer
 _SWITCH_INTERVAL = 5.0e-5
-_PUBLISH_PERIOD = 1.0e-3    # s the publisher thread sleeps when its queues are empty
 _LOG_THROTTLE = 1.0
+# share of the driver's current_limit at which the voltages stop raising the current
+_CURRENT_MARGIN = 0.85
 
 
 def _specs(hw_specs):
@@ -101,8 +103,18 @@ class RealtimeLoopNode(Node):
         self.stats = LoopStats(self.deadlines)
         self.failure = None
         self.hardware_rejected = 0
+        # below the driver's current trip, which latches the coils off for the rest
+        # of the run: the recovery's full-supply pull (and a core) once reached it
+        core = self.loop.runner.core
+        self._limit = CurrentLimit(core.model, inner_p['sample_time'], core.supply,
+                                   _CURRENT_MARGIN * hw_p['current_limit']) \
+            if 'current_limit' in hw_p else None
+        #: samples whose voltage the current limit lowered
+        self.current_limited = 0
         self._inbox = deque()                      # callables for the loop thread
-        self._records = deque()                    # never dropped
+        # never dropped; the publisher thread blocks on it, so it wakes (and takes
+        # the GIL from the loop) once per event, not on a polling period
+        self._records = queue.SimpleQueue()
         self._rec_pub = self.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
         self.samples, self._sample_proc = None, None
         if loop_p['publish_samples']:
@@ -119,6 +131,12 @@ class RealtimeLoopNode(Node):
         self._publisher = threading.Thread(target=self._publish_loop, name='publisher',
                                            daemon=True)
         self._thread = threading.Thread(target=self._run, name='realtime_loop', daemon=True)
+        # the executor (this thread) and the record publisher just below the loop:
+        # the loop takes the GIL back after every read, and a thread holding it that
+        # an ordinary process preempted held the loop off for milliseconds (at
+        # 10 kHz 20-25 % missed deadlines with this thread left alone, 5-12 % so)
+        self._helper_priority = max(loop_p['priority'] - 1, 0)
+        self._realtime('executor thread', self._helper_priority)
         self.get_logger().info(
             f"{loop_p['hardware']} at T = {inner_p['sample_time']} s, one loop: "
             f'{self.loop.describe()}; {"guarded" if link else "no guard"}')
@@ -148,7 +166,14 @@ class RealtimeLoopNode(Node):
             return loop.runner.safe_voltages(), None
         if not loop.synced:       # the first sample: the seat from the position
             loop.resync(m[MEASUREMENT.i_y])
-        return loop.step(m)
+        (u_l, u_u), record = loop.step(m)
+        if self._limit is not None:
+            M = MEASUREMENT
+            limited = self._limit.voltages(u_l, u_u, m[M.i_y], m[M.i_i_l], m[M.i_i_u])
+            if limited != (u_l, u_u):
+                self.current_limited += 1
+            return limited, record
+        return (u_l, u_u), record
 
     def _write(self, m, out, now):
         (u_l, u_u), _ = out
@@ -161,7 +186,7 @@ class RealtimeLoopNode(Node):
     def _publish(self, m, out):
         (u_l, u_u), record = out
         if record is not None:    # counted here: the loop thread owns the inner loop
-            self._records.append((record, self.loop.finished(record)))
+            self._records.put((record, self.loop.finished(record)))
         if self.samples is None:
             return
         hw = self.hardware
@@ -172,14 +197,17 @@ class RealtimeLoopNode(Node):
         else:
             self.samples.sample(m, u_l, u_u)
 
-    def _run(self):
-        sys.setswitchinterval(_SWITCH_INTERVAL)
-        priority = self.params['priority']
+    def _realtime(self, what, priority):
+        """The calling thread at SCHED_FIFO ``priority`` (0: left as it is)."""
         if priority:
             try:   # pid 0: this thread only
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
             except (OSError, AttributeError) as err:
-                self.get_logger().warning(f'loop thread not at SCHED_FIFO {priority}: {err}')
+                self.get_logger().warning(f'{what} not at SCHED_FIFO {priority}: {err}')
+
+    def _run(self):
+        sys.setswitchinterval(_SWITCH_INTERVAL)
+        self._realtime('loop thread', self.params['priority'])
         try:
             run_loop(self._read, self._update, self._write, self._publish, self.deadlines,
                      self._stop.is_set, stats=self.stats)
@@ -194,16 +222,12 @@ class RealtimeLoopNode(Node):
     # -- the publisher thread ---------------------------------------------------
 
     def _publish_loop(self):
-        records = self._records
-        while True:
-            while records:
-                rec, line = records.popleft()
-                self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
-                self.get_logger().info(line)
-            if self._stop.is_set() and not self._thread.is_alive():
-                self._stopped_publishing.set()
-                return
-            time.sleep(_PUBLISH_PERIOD)
+        self._realtime('record publisher', self._helper_priority)
+        while (item := self._records.get()) is not None:     # None: the loop has ended
+            rec, line = item
+            self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
+            self.get_logger().info(line)
+        self._stopped_publishing.set()
 
     # -- executor callbacks: queued for the loop ----------------------------------
 
@@ -242,6 +266,7 @@ class RealtimeLoopNode(Node):
         out.update({'events': loop.events, 'seat': loop.runner.seat,
                     'in_event': loop.runner.busy, 'controller_rejected': dict(loop.rejected),
                     'hardware_refused': self.hardware_rejected,
+                    'current_limited': self.current_limited,
                     'dropped_samples': self.samples.dropped if self.samples else 0})
         out.update({f'loop_{k}': v for k, v in self.stats.figures().items()})
         return out
@@ -252,6 +277,7 @@ class RealtimeLoopNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         errors = self.hardware.close()
+        self._records.put(None)
         self._stopped_publishing.wait(timeout=5.0)
         if self.samples is not None:     # end of the pipe: the publisher drains and exits
             self.samples.close()
