@@ -38,7 +38,7 @@ own pace (the ROS runs keep going until stopped).
 * peak memory (VmHWM of /proc/PID/status just before the stop) of every node
   process, beside the smallest node (``open_loop_node``).
 
-Targets (issues 7 and 13) are printed with the shortfall where one is missed.  The
+The project's speed targets are printed with the shortfall where one is missed.  The
 no-ROS ceiling runs the compiled kernels (numba) the nodes run, beside the
 pure-Python reference in the same run.
 """
@@ -73,7 +73,7 @@ COMPOSED = os.path.join(INSTALL, 'emv_bringup', 'lib', 'emv_bringup', 'composed'
 RECORDER = os.path.join(INSTALL, 'emv_bringup', 'lib', 'emv_bringup', 'recorder_node')
 TARGETS = {'multi_process_samples_per_s': 10000, 'composed_samples_per_s': 20000,
            'composed_ratio_to_ceiling': 0.5, 'learning_100_cycles_composed_wall_s': 10.0,
-           # issue 13: compiled kernels
+           # the per-sample budget of a 10 kHz loop on one core
            'ceiling_samples_per_s': 100000, 'composed_realtime_factor_10khz': 1.0}
 _LOG_TIME = re.compile(r'\[(\d+\.\d+)\]')
 
