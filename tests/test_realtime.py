@@ -28,9 +28,11 @@ def loop(work, samples, period=1e-4):
     clock = FakeClock()
     d = Deadlines(period, clock=clock, sleep=clock.sleep, spin=2e-5)
     starts, k = [], [0]
+    d.slots = []
 
-    def read(now):
+    def read(now, slot):
         starts.append(now)
+        d.slots.append(slot)
         return k[0]
 
     def update(m):
@@ -65,6 +67,8 @@ def test_an_overrun_is_counted_and_never_made_up_in_a_burst():
                for s in starts)                                # still on the grid
     assert math.isclose(stats.figures()['missed_share'], 1 / 30)
     assert 'missed deadlines 1 (3.33 %), skipped slots 3' in stats.line()
+    # read is told each sample's slot: the skipped ones leave a gap
+    assert d.slots == list(range(11)) + list(range(14, 33))
 
 
 def test_a_sample_that_ends_within_its_period_is_not_missed():

@@ -19,10 +19,11 @@ from emv_plant.plant import Plant
 from test_driver_core import driver
 
 
-def test_the_driver_numbers_samples_by_the_slot_they_were_taken_in(tmp_path):
+def test_the_driver_numbers_samples_by_the_callers_slot(tmp_path):
     d, _, _, _ = driver(tmp_path, sample_time=1.0e-3)
-    ns = [d.read(t)[0] for t in (5.0, 5.001, 5.0031, 5.0039, 5.0041)]
-    assert ns == [0.0, 1.0, 3.0, 4.0, 5.0]   # slot 2 skipped; 5.0039 is slot 4 taken early
+    ns = [d.read(t, slot)[0] for t, slot in ((5.0, 0), (5.001, 1), (5.0031, 3), (5.0045, 4))]
+    assert ns == [0.0, 1.0, 3.0, 4.0]             # slot 2 skipped: a gap in n
+    assert [d.read(5.0052)[0], d.read(5.0061, 2)[0]] == [5.0, 6.0]   # none / stale: the next
     d.close()
 
 

@@ -152,10 +152,10 @@ class RealtimeLoopNode(Node):
 
     # -- the loop thread --------------------------------------------------------
 
-    def _read(self, now):
+    def _read(self, now, slot):
         while self._inbox:
             self._inbox.popleft()()
-        return self.hardware.read(now)
+        return self.hardware.read(now, slot)
 
     def _update(self, m):
         loop = self.loop

@@ -5,9 +5,9 @@ Per sample (:meth:`Driver.read`): beat the guard's heartbeat and toggle the
 heartbeat line (each if there is one), read the ADC channels, calibrate,
 check the safety limits, re-apply the held command with the newly measured
 supply, and return the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
-CONTRACT.md (``n``: the slot it was taken in, ``t``: the instant, both from
-the first sample, so a skipped slot shows as a gap in ``n``; NaN for flux
-that is not measured).  The caller
+CONTRACT.md (``n``: the caller's slot, ``t``: the instant it was taken,
+from the first sample, so a skipped slot shows as a gap in ``n``; NaN for
+flux that is not measured).  The caller
 (driver_node's sampling thread) supplies the wall-clock instants.  Flux is
 reconstructed from the measured current and position through the model's
 static map (seed 002 Eq. (19), seed 003 Eq. (20)), read from search-coil
@@ -168,13 +168,15 @@ class Driver:
             self._off()
             raise
 
-    def read(self, now):
-        """Measure sample ``n`` at ``now`` (s, monotonic), check safety, refresh
-        the outputs; return the measurement tuple, or None before a buffered
-        ADC delivered its first scan."""
-        return self._guard(self._read, now)
+    def read(self, now, slot=None):
+        """Measure at ``now`` (s, monotonic) the sample of the caller's ``slot``
+        (its index on the caller's deadlines, skipped slots counted, so a
+        skipped slot is a gap in ``n``; None: the next index), check safety,
+        refresh the outputs; return the measurement tuple, or None before a
+        buffered ADC delivered its first scan."""
+        return self._guard(self._read, now, slot)
 
-    def _read(self, now):
+    def _read(self, now, slot):
         if self.link is not None:
             try:
                 self.link.beat()
@@ -192,9 +194,7 @@ class Driver:
         self._last_tick = now
         if self._t0 is None:
             self._t0 = now
-        # the slot the sample was taken in, so slots the caller skipped (missed
-        # deadlines) leave their indices out and the controller sees the gap
-        n = max(self.n, round((now - self._t0) / self.sample_time))
+        n = self.n if slot is None else max(self.n, int(slot))
         self._taken[n % _LATENCY_WINDOW] = now
         x = dict(zip(self.quantities, (c(v) for c, v in zip(self._cal, volts))))
         y, i_l, i_u = x['position'], x['current_l'], x['current_u']

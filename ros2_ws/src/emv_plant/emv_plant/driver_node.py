@@ -83,9 +83,9 @@ class DriverNode(Node):
             f"{'guarded (heartbeat every sample)' if link else 'no guard'}")
         self._thread.start()
 
-    def _read(self, now):
+    def _read(self, now, slot):
         with self._lock:
-            return self.driver.read(now)
+            return self.driver.read(now, slot)
 
     def _publish(self, m, _):
         self._meas_pub.publish(wire.pack(MEASUREMENT, m, msg=self._meas_msg))

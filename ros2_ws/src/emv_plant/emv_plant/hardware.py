@@ -2,7 +2,7 @@
 
 Like a ros2_control hardware interface, both give per sample
 
-- ``read(now)``: the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
+- ``read(now, slot)``: the measurement ``(n, t, y, i_l, i_u, phi_l, phi_u)`` of
   CONTRACT.md taken at wall-clock instant ``now`` (None: no data this slot);
 - ``write(n, u_l, u_u, now)``: apply and hold the command for sample ``n``
   (raises :class:`emv_plant.plant.Rejected` for one it refuses; counted);
@@ -34,8 +34,9 @@ class SimulatedHardware:
         self.contacts = []
         self._started = False
 
-    def read(self, now):
-        """Integrate the sample just held (not before the first), then measure."""
+    def read(self, now, slot=None):
+        """Integrate the sample just held (not before the first), then measure
+        (``slot`` is not used: the plant advances one sample per read)."""
         if self._started:
             self.contacts = self.plant.tick()
         self._started = True

@@ -96,6 +96,8 @@ class Deadlines:
         self.due = None
         self.missed = 0
         self.skipped = 0
+        #: index of the slot due next (0 first; skipped slots count)
+        self.slot = 0
 
     def wait(self, stop=None):
         """Block until the next sample is due; return the instant it starts
@@ -115,12 +117,14 @@ class Deadlines:
         """The sample started last ended at ``end``: count a missed deadline and
         skip the slots already passed.  Returns True if it missed."""
         self.due += self.period
+        self.slot += 1
         missed = end > self.due
         if missed:
             self.missed += 1
             behind = math.floor((end - self.due) / self.period) + 1
             self.skipped += behind
             self.due += behind * self.period
+            self.slot += behind
         return missed
 
 
@@ -169,8 +173,9 @@ class LoopStats:
 
 
 def run_loop(read, update, write, publish, deadlines, stop, stats=None, clock=time.monotonic):
-    """Run samples until ``stop()``: ``m = read(start)`` (None: nothing this
-    slot), ``out = update(m)``, ``write(m, out, now)``, ``publish(m, out)``.
+    """Run samples until ``stop()``: ``m = read(start, slot)`` (``slot``: the
+    index of this slot, skipped ones counted; None: nothing this slot),
+    ``out = update(m)``, ``write(m, out, now)``, ``publish(m, out)``.
 
     Returns the :class:`LoopStats` (``stats``, or new ones), kept up to date
     while it runs.  An exception ends the loop (the caller makes the
@@ -182,7 +187,7 @@ def run_loop(read, update, write, publish, deadlines, stop, stats=None, clock=ti
         start = deadlines.wait(stop)
         if start is None:
             return stats
-        m = read(start)
+        m = read(start, deadlines.slot)
         if m is None:
             deadlines.finish(clock())
             continue
