@@ -13,6 +13,7 @@ import argparse
 import statistics
 from collections import deque
 
+from emv_controller.closed_loop import run_events
 from emv_controller.registry import make_controller
 from emv_controller.valve_event import ValveEventRunner
 from emv_plant.parameters import check
@@ -36,21 +37,13 @@ def run(controller, model, preset, measurement_delay, command_delay, events):
             runner.set_feedforward(event, [preset], [])
     seen = deque(maxlen=measurement_delay + 1)
     held = deque([(0.0, 0.0)] * command_delay)
-    out, n, next_at, first = [], 0, 0, None
-    while len(out) < events:
-        seen.append(plant.measurement())
-        if not runner.busy and n >= next_at:
-            runner.command(len(out), -(runner.seat or runner.last_event), n)
-            first = None
+
+    def control(n, m):
+        seen.append(m)
         u, record = runner.step(n, *seen[0][1:])     # the oldest sample still held
         held.append(u)
-        contacts = plant.command(float(n), *held.popleft()) or []
-        first = first or next((abs(c.v) for c in contacts if c.seat == runner.last_event), None)
-        if record is not None:
-            out.append((record.landed, first))
-            next_at = n + 50
-        n += 1
-    return out
+        return held.popleft(), record
+    return run_events(plant, runner, events, control)
 
 
 def main():

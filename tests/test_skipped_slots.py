@@ -10,6 +10,7 @@ import pytest
 
 from emv_common.schema import EVENT_RECORD
 from emv_controller.base import EventController
+from emv_controller.closed_loop import run_events
 from emv_controller.registry import make_controller
 from emv_controller.valve_event import ValveEventRunner
 from emv_ilc.learners import series_from_switch
@@ -62,22 +63,14 @@ def _events(controller, model, share, preset, events=12, seed=1):
     for event in (-1, 1):
         if preset is not None:
             runner.set_feedforward(event, [preset], [])
-    rng, out, n, next_at, u, first = random.Random(seed), [], 0, 0, (0.0, 0.0), None
-    while len(out) < events:
-        m = plant.measurement()
-        record = None
-        if not (runner.busy and rng.random() < share):     # else: the slot is skipped
-            if not runner.busy and n >= next_at:
-                runner.command(len(out), -(runner.seat or runner.last_event), n)
-                first = None
-            u, record = runner.step(n, *m[1:])
-        contacts = plant.command(float(n), *u) or []
-        first = first or next((abs(c.v) for c in contacts if c.seat == runner.last_event), None)
-        if record is not None:
-            out.append((record.landed, first))
-            next_at = n + 50
-        n += 1
-    return out
+    rng, held = random.Random(seed), [(0.0, 0.0)]
+
+    def control(n, m):
+        if runner.busy and rng.random() < share:     # the slot is skipped: u held
+            return held[0], None
+        held[0], record = runner.step(n, *m[1:])
+        return held[0], record
+    return run_events(plant, runner, events, control)
 
 
 @pytest.mark.parametrize('controller, model, preset', [('lqr', 'hoffmann2003', 78.2),

@@ -13,7 +13,7 @@ from emv_plant.simulator import Simulator
 
 from emv_controller.base import Mirrored, Sample, hold_voltage
 
-__all__ = ['EventResult', 'simulate_event']
+__all__ = ['EventResult', 'run_events', 'simulate_event']
 
 #: contact: first impact on the catching seat (emv_plant.simulator.Contact or None);
 #: travel_time: from leaving the seat to that impact (s); trace: per-sample dicts
@@ -71,3 +71,30 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
             break
     travel = None if contact is None or t_leave is None else contact.t - t_leave
     return EventResult(contact, travel, trace, sim)
+
+
+def run_events(plant, runner, events, control, gap=50):
+    """Alternating valve events through ``runner`` (a ValveEventRunner) on
+    ``plant`` (an :class:`emv_plant.plant.Plant`), each commanded ``gap``
+    samples after the last one ended.
+
+    Per sample ``control(n, m)`` gets the sample index and the plant's
+    measurement and returns the voltages the coils get and the finished
+    record (or None): it steps the runner, or perturbs the loop around it (a
+    skipped slot, a delayed measurement or command).  Returns ``(landed, |v_c|
+    of the first arrival on the target seat or None)`` per event.
+    """
+    out, n, next_at, first = [], 0, 0, None
+    while len(out) < events:
+        m = plant.measurement()
+        if not runner.busy and n >= next_at:
+            runner.command(len(out), -(runner.seat or runner.last_event), n)
+            first = None
+        u, record = control(n, m)
+        contacts = plant.command(float(n), *u) or []
+        first = first or next((abs(c.v) for c in contacts if c.seat == runner.last_event), None)
+        if record is not None:
+            out.append((record.landed, first))
+            next_at = n + gap
+        n += 1
+    return out
