@@ -182,7 +182,9 @@ def test_timers_keep_their_period_while_messages_flow(ros_context, monkeypatch):
     got, _, ticks = _exchange(ros_context, True, monkeypatch, n=3000)
     elapsed = time.monotonic() - start
     assert len(got) == 3000
-    assert len(ticks) > 0.5 * elapsed / 0.001     # a 1 ms timer, not once per SLOW_PERIOD
+    # a 1 ms timer, not once per SLOW_PERIOD: well above that rate, with room for a
+    # loaded machine (two suites at once gave 556 ticks in 1.31 s, 0.43 of 1 ms)
+    assert len(ticks) > 5 * elapsed / lockstep.SLOW_PERIOD
 
 
 def test_spin_returns_on_shutdown(ros_context):
