@@ -22,8 +22,7 @@ from emv_common.schema import MEASUREMENT
 
 __all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
            'CurrentLimit', 'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed',
-           'limit_current',
-           'seat_of']
+           'limit_current', 'seat_of']
 
 #: one sensor sample, /emv/measurement's fields with k = samples since the
 #: release in place of n; phi_l / phi_u may be NaN where the bench has no flux sensor
