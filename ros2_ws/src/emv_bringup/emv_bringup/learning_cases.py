@@ -24,14 +24,19 @@ from rclpy.parameter import Parameter
 from emv_bringup.plots import plot_learning_curve
 from emv_bringup.run import RunConfig, node_parameters
 from emv_common import domains
+from emv_controller.base import hold_voltage
 from emv_controller.controller_node import ControllerNode
 from emv_ilc.ilc_supervisor_node import SupervisorNode
+from emv_plant.models import make_model
 from emv_plant.plant_node import PlantNode
 
 __all__ = ['CASES', 'config', 'judge', 'learn', 'main']
 
 CYCLES = 200
 _RAMP = {'gas_force_step': 2.0}
+#: the posflux runs start, like every later event, from a seat held at the
+#: hold voltage (the configuration's default is the papers' release at zero flux)
+_HELD = {'initial_hold_voltage': round(hold_voltage(make_model('peterson2006')), 4)}
 #: case -> (what it is, RunConfig options, target: (share soft, from iteration,
 #: no misses, travel limit or None, all soft from iteration 20 below v))
 CASES = {
@@ -44,7 +49,8 @@ CASES = {
     'case4': ('seed 000 sensor noise and the gas-force ramp, opposing',
               dict(_RAMP, gas_force_sign=1.0, noise=True), (0.8, 21, False, None, None)),
     'case5': ('posflux on peterson2006 from a held seat', {
-        'controller': 'posflux', 'model': 'peterson2006'}, (0.9, 21, False, 4.5e-3, None)),
+        'controller': 'posflux', 'model': 'peterson2006', 'plant': _HELD},
+        (0.9, 21, False, 4.5e-3, None)),
 }
 #: the plant's deviations from the design model, under seed 000's noise: name ->
 #: (what it is, plant parameters); the warm-up's rate spreads +10 % over the
@@ -62,6 +68,8 @@ _WARMUP_S = {'lqr': 2.26, 'posflux': 3.9}
 for _loop, _model in (('lqr', 'hoffmann2003'), ('posflux', 'peterson2006')):
     for _name, (_what, _plant) in DEVIATIONS.items():
         _plant = dict(_plant) or {'resistance_drift': 10.0 / _WARMUP_S[_loop]}
+        if _loop == 'posflux':
+            _plant.update(_HELD)
         CASES[f'{_name}-{_loop}'] = (f'{_what}; {_loop} on {_model}, noise', {
             'controller': _loop, 'model': _model, 'noise': True, 'plant': _plant},
             (0.9, 21, False, 4.5e-3, None))

@@ -66,6 +66,12 @@ OBSERVER_SCALE = 1.0e3
 # substep rule of emv_plant's Simulator (h times the model's rate <= 0.1)
 _RATE_STEP = 0.1
 _MAX_SUBSTEPS = 32
+#: time (s) from landing over which the seat's flux is ramped to the hold flux
+#: of hold_voltage; the hold voltage alone gets there only with the seated
+#: coil's own time constant (k_a / (r k_b) = 0.12 s on peterson2006), so the
+#: flux at the next release, and the energy the release costs, would depend
+#: on the dwell
+HOLD_RAMP = 1.0e-3
 
 #: A (3x3), B (3x1) of seed 002's x_lambda; equilibrium flux (Vs) and voltage
 #: (V) at the contact point; the model-state linearisation they come from
@@ -101,8 +107,8 @@ class PositionFluxController(EventController):
     coil at ``u_pre[k]`` or the default preset), ``feedback`` (from the gap
     ``switch_gap``, or earlier if the armature turns back short of it),
     ``landed`` (base.landed of the filtered position: the lower flux is
-    stepped just above lambda_eq, then base.hold_voltage raises it slowly
-    to its hold flux).  In every phase but ``landed`` a holding
+    stepped just above lambda_eq, then ramped to the steady flux of
+    base.hold_voltage within ``HOLD_RAMP``).  In every phase but ``landed`` a holding
     flux of the upper coil is driven to zero (at ``release_voltage`` at most)
     and never reversed.
 
@@ -408,11 +414,14 @@ class PositionFluxController(EventController):
         u_u, y_d, y_r = 0.0, math.nan, math.nan
         if self.phase != 'landed' and landed(y_hat, ys):
             self.phase = 'landed'
+            self._landed_at = k
         if self.phase == 'landed':
             v_hat = 0.0
             # step the flux just above lambda_eq (below it the spring would push
-            # the seated armature off again), then hold_voltage
-            u_l = self.u_hold + max(self.lam_seat - lam, 0.0) / T
+            # the seated armature off again), then ramp it to the hold flux
+            ramp = min((k - self._landed_at) * T / HOLD_RAMP, 1.0)
+            u_l = self.u_hold + max(self.lam_seat + ramp * (self.lam_hold - self.lam_seat)
+                                    - lam, 0.0) / T
         else:
             if self.phase != 'feedback' and (y_hat + ys <= self.switch_gap
                                              or (y_hat < 0.0 < v_hat and k > 0)):

@@ -57,6 +57,7 @@ class Recovery:
                  settle=10, alpha=0.5, beta=0.1, deadband=0.2, lost=0.8e-3):
         self.model, self.t = model, float(sample_time)
         self.supply, self.hold = float(supply), float(hold)
+        self.lam_hold = model.fluxes(model.seated_state(-1, self.hold))[0]
         self.capture, self.still, self.settle = float(capture), float(still), int(settle)
         self.alpha, self.beta, self.deadband = float(alpha), float(beta), float(deadband)
         self.lost_gap = float(lost)
@@ -108,6 +109,16 @@ class Recovery:
         empty_u = demagnetising_voltage(m, i_u, ys - self.y_hat, t, self.supply)
         if self.seat:
             return (self.hold, empty_u) if self.seat < 0 else (empty_l, self.hold)
+        if self._near:
+            # settling on a seat: its coil, pulled at the full supply, carries
+            # far more than the hold flux, and the hold voltage alone would
+            # take the seated coil's time constant (0.12 s on peterson2006) to
+            # shed it; the next release would fight it.  Dead-beat to the hold
+            # flux instead (seed 002 Eq. (19) from the current at the seat).
+            i = i_l if target < 0 else i_u
+            u = (self.lam_hold - m.flux_from_current(i, 0.0)) / t + m.coil_resistance() * i
+            u = min(max(u, -self.supply), self.supply)
+            return (u, empty_u) if target < 0 else (empty_l, u)
         # heading for a seat: pull with its coil from the far turning point on,
         # so its flux is up (its L/R is about a millisecond) when the armature nears
         return (self.supply, empty_u) if self.heading < 0 else (empty_l, self.supply)

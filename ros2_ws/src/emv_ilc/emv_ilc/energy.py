@@ -43,9 +43,10 @@ _JUMP_MARGIN = 1.3
 
 #: the design model's boundary ``u_star`` (V), ``c`` (m^2/s^2 per V), the
 #: event-to-event standard deviation of ``v_c^2`` near the boundary under the
-#: sensors' noise (m^2/s^2; 0 for a noise-free design) and the travel time of
-#: an on-time landing there (s)
-Calibration = namedtuple('Calibration', 'u_star c v2_sigma travel')
+#: sensors' noise (m^2/s^2; 0 for a noise-free design), the travel time of
+#: an on-time landing there (s) and its |impact velocity| ``v_star`` (m/s):
+#: how soft the softest on-time landing of this preset is
+Calibration = namedtuple('Calibration', 'u_star c v2_sigma travel v_star', defaults=(0.0,))
 
 #: one event as the loop needs it: ``kind`` (see :func:`outcome`), ``v``
 #: (|impact velocity|, m/s, or None)
@@ -244,4 +245,4 @@ def calibrate(run, supply, late, v_probe=0.1, seeds=0, iterations=16):
         v2 = [(run(level, seed)[0] or 0.0) ** 2 for seed in range(seeds)]
         mean = sum(v2) / len(v2)
         sigma = math.sqrt(sum((x - mean) ** 2 for x in v2) / max(len(v2) - 1, 1))
-    return Calibration(u_star, c, sigma, travel)
+    return Calibration(u_star, c, sigma, travel, v0)

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from emv_common.schema import EVENT_RECORD
-from emv_controller.base import Feedforward
+from emv_controller.base import Feedforward, hold_voltage
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
 from emv_ilc.energy import EnergyLoop, calibrate, outcome
@@ -35,7 +35,8 @@ from emv_ilc.lifted import (averaged_time_constant, flux_impulse, paper_time_con
                             simulated_flux_response)
 from emv_plant.models import make_model
 
-__all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners', 'series_from_switch']
+__all__ = ['DirectionLearner', 'EnergyLearner', 'SETTINGS', 'make_learners', 'release_boost',
+           'series_from_switch']
 
 SETTINGS = ('best', 'paper', 'svd')
 # events simulated to calibrate the energy loop: length (a miss's, 20 ms) and
@@ -96,24 +97,26 @@ def series_from_switch(rows, k_fb):
 
 class EnergyLearner:
     """The supervisor's ``best`` learner for one direction: a constant preset
-    at :class:`~emv_ilc.energy.EnergyLoop`'s level, the controller's own
+    at :class:`~emv_ilc.energy.EnergyLoop`'s level after the fixed ``boost``
+    samples (V each; see :func:`release_boost`), the controller's own
     reference (the preset is the same in both directions' coordinates)."""
 
-    def __init__(self, loop, late):
+    def __init__(self, loop, late, boost=()):
         self.loop = loop
         self.late = float(late)
+        self.boost = tuple(float(u) for u in boost)
         self._level = loop.level
         self.cycle = 0           # events learned from
 
     def feedforward(self):
         """``(u_pre, y_r)`` for the next event."""
-        return [self._level], []
+        return [*self.boost, self._level], []
 
     def state(self):
         """What the direction learned, JSON-ready (``u_pre``, ``y_r``: the next
         feedforward, as the SVD learner's state has it)."""
         return dict(self.loop.state(), level=self._level, cycle=self.cycle,
-                    u_pre=[self._level], y_r=[])
+                    u_pre=self.feedforward()[0], y_r=[])
 
     def restore(self, state):
         """Continue from :meth:`state`."""
@@ -128,16 +131,60 @@ class EnergyLearner:
         return info
 
 
+def release_boost(run, supply, late, longest):
+    """Samples at the full ``supply`` that open the preset after a release
+    from the held seat: the longest boost, of at most ``longest``, after
+    which a preset level of 0 V still lands late (bisected over whole
+    samples; ``run(u_pre)`` returns ``(v, travel)`` as in
+    :func:`~emv_ilc.energy.calibrate`).
+
+    Why: emptying the holding coil drags the armature back while it leaves
+    the seat, and the catching coil must put that energy back.  At a constant
+    level it can do so only with flux it still carries on the approach; on
+    ``posflux`` / ``peterson2006`` the on-time boundary then lands at
+    0.38 m/s.  A boost while the holding coil empties puts the energy in at
+    mid-stroke, where its flux decays again (time constant k_a / (r (k_b +
+    gap)), 0.6 ms at the wide gap) before the approach; the level above the
+    boundary then sets the approach as from zero flux (16-24 mV... see
+    docs/learning.md).
+    """
+    def on_time(n):
+        v, travel = run((supply,) * n + (0.0,))
+        return v is not None and travel is not None and travel <= late
+    lo, hi = 0, longest
+    if on_time(lo):
+        return 0
+    if not on_time(hi):
+        return hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if on_time(mid) else (mid, hi)
+    return lo
+
+
 def _energy_learner(core, model, sample_time, supply, params):
-    def run(level, seed):
+    def event(u_pre, seed=None):
         r = simulate_event(core, model, sample_time=sample_time, held=True, settle=3,
-                           feedforward=Feedforward((level,), ()), samples=CALIBRATION_SAMPLES,
+                           feedforward=Feedforward(tuple(u_pre), ()), samples=CALIBRATION_SAMPLES,
                            noise=seed is not None, seed=seed or 0)
         return (None if r.contact is None else abs(r.contact.v)), r.travel_time
-    cal = calibrate(run, supply, params['travel_limit'], seeds=CALIBRATION_SEEDS)
+
+    def calibrated(boost):
+        return calibrate(lambda level, seed: event(boost + (level,), seed), supply,
+                         params['travel_limit'], seeds=CALIBRATION_SEEDS)
+    boost = ()
+    cal = calibrated(boost)
+    if cal.v_star > 2.0 * params['v_target']:     # no soft on-time landing at a constant level
+        hold = model.fluxes(model.seated_state(1, hold_voltage(model)))[1]
+        n = release_boost(event, supply, params['travel_limit'],
+                          math.ceil(hold / (supply * sample_time)))
+        if n:
+            boosted = calibrated((supply,) * n)
+            if boosted.v_star < cal.v_star:
+                boost, cal = (supply,) * n, boosted
     # late: a stall, not a gas force's slower flight (+20 N: +0.2 ms on hoffmann2003)
     return EnergyLearner(EnergyLoop(cal, params['v_target'], supply),
-                         cal.travel + params['late_slack'])
+                         cal.travel + params['late_slack'], boost)
 
 
 def _check_design(core):
