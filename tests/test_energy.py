@@ -4,7 +4,12 @@ import math
 
 import pytest
 
+from emv_controller.base import Feedforward
+from emv_controller.closed_loop import simulate_event
+from emv_controller.registry import make_controller
 from emv_ilc.energy import Calibration, EnergyLoop, Outcome, calibrate, outcome
+from emv_ilc.learners import make_learners, release_boost
+from emv_plant.models import make_model
 
 
 def fractured(u_star, c=0.0106, late_above=0.0):
@@ -92,3 +97,36 @@ def test_outcome_classes():
     assert outcome(dict(m, travel_time=7e-3), 4.6e-3).kind == 'late'
     assert outcome(dict(m, landed=False), 4.6e-3).kind == 'bounced'
     assert outcome(dict(m, landed=False, contact_velocity=None), 4.6e-3).kind == 'short'
+
+
+def test_release_boost_is_the_longest_after_which_a_zero_level_is_late():
+    def run(u_pre):     # on time once the boost (samples at the supply) reaches 7
+        boost = sum(1 for u in u_pre if u == 180.0)
+        return (0.05, 4.0e-3) if boost >= 7 else (0.03, 9.0e-3)
+    assert release_boost(run, 180.0, 4.5e-3, 20) == 6
+    assert release_boost(run, 180.0, 4.5e-3, 5) == 5      # late at every length allowed
+    assert release_boost(lambda u_pre: (0.05, 4.0e-3), 180.0, 4.5e-3, 20) == 0
+
+
+def test_posflux_from_a_held_seat_lands_soft_on_time_only_with_a_release_boost():
+    """Demagnetising the held seat drags the leaving armature: at any constant
+    level, posflux on peterson2006 lands within 4.5 ms only harder than
+    0.1 m/s.  The boost the best learner opens the preset with puts that
+    energy back at mid-stroke: its on-time boundary lands below 0.1 m/s
+    within 4.5 ms (case 5's target), on the design model."""
+    model, supply = make_model('peterson2006'), 180.0
+    params = dict(model=model.name, controller='posflux', sample_time=1.0e-4, estimator='auto',
+                  ilc_settings='best', v_target=0.03, travel_limit=4.5e-3, late_slack=3.0e-4,
+                  learn='both')
+    learner = make_learners(params, supply)[-1]
+    core = make_controller('posflux', model, 1.0e-4, supply)
+
+    def run(level, seed, boost=()):
+        r = simulate_event(core, model, held=True, settle=3, samples=200,
+                           feedforward=Feedforward(boost + (level,), ()))
+        return (None if r.contact is None else abs(r.contact.v)), r.travel_time
+    constant = calibrate(run, supply, 4.5e-3)
+    assert constant.v_star > 0.1
+    assert learner.boost and set(learner.boost) == {supply}
+    boosted = calibrate(lambda level, seed: run(level, seed, learner.boost), supply, 4.5e-3)
+    assert boosted.v_star < 0.1 and boosted.travel <= 4.5e-3

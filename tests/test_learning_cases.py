@@ -49,14 +49,15 @@ def test_case4_noise_and_gas_force_ramp():
     _judge('case4')
 
 
-@pytest.mark.xfail(strict=True, reason='posflux on peterson2006 has no soft on-time branch at '
-                   'a constant preset: within 4.5 ms it lands at 0.27 m/s or harder, slower '
-                   'presets stall and creep in after about 12 ms; the learner shapes no '
-                   'trajectory that lands within its window yet')
 def test_case5_posflux_peterson2006():
     _judge('case5')
 
 
+_POSFLUX_MISSED = ('the release boost and the level are calibrated on the design model and only '
+                   'the level is learned: on a plant unlike it, landings at the learned '
+                   'boundary are not soft (rig: median 0.097 / 0.098 m/s at 4.7 ms) or the '
+                   'fractured map makes the bracket oscillate (hot, cold, warm-up: 20-68 % '
+                   'soft); the inductance and stiffness spread pulls touches off (misses)')
 _MISSED = {
     'rig-lqr': 'the heavier, doubly damped armature needs about 108 V and lands only late or '
                'hard; the first event (design level) falls short and its return swing ends '
@@ -78,8 +79,7 @@ def test_plant_deviations_under_noise(case, request):
     """The plant is not the design model (mass, damping, coil resistance,
     inductance, a warming coil); controllers and learners know only the design."""
     if case.endswith('posflux'):
-        request.applymarker(pytest.mark.xfail(strict=True, reason='as case 5: posflux from a '
-                                              'held seat has no soft on-time branch'))
+        request.applymarker(pytest.mark.xfail(strict=True, reason=_POSFLUX_MISSED))
     elif case in _MISSED:
         request.applymarker(pytest.mark.xfail(strict=True, reason=_MISSED[case]))
     _judge(case)

@@ -8,7 +8,8 @@ import pytest
 
 from emv_controller.base import PHASES, Feedforward, Sample, hold_voltage
 from emv_controller.closed_loop import simulate_event
-from emv_controller.posflux import PAPER_POLES, PositionFluxController, contact_linearisation
+from emv_controller.posflux import (HOLD_RAMP, PAPER_POLES, PositionFluxController,
+                                    contact_linearisation)
 from emv_plant.actuator import Actuator
 from emv_plant.models import make_model
 from emv_plant.sensors import Sensors
@@ -199,6 +200,17 @@ def test_release_of_a_held_armature():
     assert left is not None and left < 5
     assert max(lam_u[20:]) < 0.05 * core.lam_eq
     assert min(lam_u) > -0.05 * core.lam_eq
+
+
+def test_a_landed_seat_is_ramped_to_the_hold_flux():
+    """After landing, the seat's flux reaches the steady flux of the hold
+    voltage within HOLD_RAMP (not the coil's 0.12 s time constant), so the
+    next release starts from the same flux whatever the dwell."""
+    core = PositionFluxController(PET, T, 180.0)
+    r = simulate_event(core, PET, sample_time=T, samples=300, held=True,
+                       settle=round(HOLD_RAMP / T) + 5)
+    assert r.contact is not None and core.phase == 'landed'
+    assert PET.fluxes(r.simulator.state)[0] == pytest.approx(core.lam_hold, rel=0.01)
 
 
 def test_refuses_a_model_that_cannot_hold():

@@ -46,6 +46,10 @@ def test_a_missed_armature_is_caught_on_a_seat(name, noise):
             break
     # on the seat the simulator says, and held there
     assert rc.seat and sim.seat == rc.seat
+    # with the hold flux, not the flux of the full-supply pull: the hold
+    # voltage keeps it, and the next release starts where a landing's does
+    lam = model.fluxes(sim.state)[0 if rc.seat < 0 else 1]
+    assert lam == pytest.approx(rc.lam_hold, rel=0.1)
     for _ in range(100):
         y, i_l, i_u, _, _ = sensors.read(sim.state)
         sim.step(*rc.step(y, i_l, i_u))

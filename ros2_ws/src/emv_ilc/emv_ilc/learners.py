@@ -144,9 +144,11 @@ def release_boost(run, supply, late, longest):
     ``posflux`` / ``peterson2006`` the on-time boundary then lands at
     0.38 m/s.  A boost while the holding coil empties puts the energy in at
     mid-stroke, where its flux decays again (time constant k_a / (r (k_b +
-    gap)), 0.6 ms at the wide gap) before the approach; the level above the
-    boundary then sets the approach as from zero flux (16-24 mV... see
-    docs/learning.md).
+    gap)), 0.6 ms at the wide gap) before the approach, and the level above
+    the boundary sets the approach as it does from zero flux.  There the
+    boost is 11 samples (1.1 ms at 10 kHz); its boundary, 6.15 V, lands at
+    0.011 m/s in 4.39 ms.  The longest such boost leaves the level the least
+    flux on the approach, which the feedback's switch then brings up.
     """
     def on_time(n):
         v, travel = run((supply,) * n + (0.0,))
