@@ -308,6 +308,13 @@ def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_c
         arrival = next(todo, None) if seat == event else None
         true = None if arrival is None else arrival['v']
         impact = measured_impact(header, rows, 4.0e-3, sample_time=0.002)
+        # what to look at when it fails (the device's clock is its own: events
+        # and arrivals are matched in order)
+        s = EVENT_RECORD.samples
+        near = [(r[s.i_t], r[s.i_y], r[s.i_v_hat], r[s.i_phase]) for r in rows
+                if 4.0e-3 - event * r[s.i_y] < 1.0e-3][:8]
+        why = (f'event {event}, seat {seat}, sensors {impact}, device arrivals '
+               f"{arrivals(device['contacts'], 1)}, (t, y, v_hat, phase) near the seat {near}")
         if impact and impact[0][1] is not None:
-            assert true is not None
-            assert abs(impact[0][1] - true) <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(true))
+            assert true is not None, why
+            assert abs(impact[0][1] - true) <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(true)), why

@@ -159,8 +159,12 @@ class PlantNode(Node):
     def _publish_contacts(self, contacts):
         for c in contacts:
             self._contact_pub.publish((c.t, c.v, float(c.seat)))
-            self.get_logger().info(f"impact on {'upper' if c.seat > 0 else 'lower'} seat "
-                                   f'at t = {c.t:.6f} s, v = {c.v:+.4f} m/s')
+            # debug: the contact topic carries it, the supervisor's cycle line
+            # reports the event's impact, and an INFO line per bounce cost the
+            # composed 10 kHz loop 17 % of its time (rclpy finds the caller's
+            # frame for every message it logs)
+            self.get_logger().debug(f"impact on {'upper' if c.seat > 0 else 'lower'} seat "
+                                    f'at t = {c.t:.6f} s, v = {c.v:+.4f} m/s')
 
     def _publish_sample(self):
         sim = self.plant.sim
