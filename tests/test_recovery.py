@@ -4,8 +4,9 @@ import pytest
 
 from emv_common import wire
 from emv_common.schema import FEEDFORWARD, VALVE_COMMAND
-from emv_controller.base import demagnetising_voltage, hold_voltage
+from emv_controller.base import EventController, demagnetising_voltage, hold_voltage
 from emv_controller.recovery import Recovery
+from emv_controller.valve_event import ValveEventRunner
 from emv_plant.models import make_model
 from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
@@ -87,3 +88,33 @@ def test_a_forced_miss_through_the_nodes_is_caught_and_the_run_goes_on(ros_conte
     spin_until(ex, lambda: len(lis.records) == 2, timeout=60)
     header = lis.records[1][0]
     assert header[1] == event and header[6] == 1.0 and plant.plant.sim.seat == event
+
+
+class _Landed(EventController):
+    """A core that reports a landing from its first sample on."""
+    name, reference = 'landed', 'test'
+
+    def __init__(self):
+        super().__init__(make_model('hoffmann2003'), T, 200.0)
+
+    def update(self, s):
+        self.phase = 'landed'
+        return 0.0, 0.0
+
+
+@pytest.mark.parametrize('y, landed', [(-4.0e-3, True), (-3.5e-3, False)])
+def test_a_landing_the_armature_bounced_off_is_a_miss_and_caught(y, landed):
+    """A core may hold a landing the armature has bounced off (0.5 mm off the
+    seat when its post-landing samples end): the event is then a miss, and the
+    recovery catches it; on the seat it is a landing."""
+    runner = ValveEventRunner(_Landed(), 1, max_samples=200, post_samples=20)
+    runner.command(0, -1, 0)
+    record = None
+    for n in range(40):
+        _, record = runner.step(n, n * T, y, 0.0, 0.0, 0.0, 0.0)
+        if record is not None:
+            break
+    if landed:
+        assert record is not None and record.landed and record.recover_index < 0
+    else:
+        assert runner.busy and runner.record.recover_index == 21

@@ -89,6 +89,11 @@ class Recovery:
             self.heading = -self.heading
         self._closest = min(self._closest, self.model.y_seat - self.target * self.y_hat)
 
+    def off_seat(self, seat):
+        """True if the followed armature is farther than ``capture`` from
+        ``seat`` (+1 / -1): a landing it has bounced off."""
+        return self.model.y_seat - seat * self.y_hat > self.capture
+
     def lost(self):
         """True once the followed armature has turned away from its target."""
         gap = self.model.y_seat - self.target * self.y_hat

@@ -4,7 +4,8 @@ hold -> (valve command) -> event: release, preset / open loop, feedback,
 landed -> hold on the new seat.  While holding, the coil of the occupied
 seat gets the model's hold voltage and the other none.  An event runs its
 core (mirrored for closing) on wire samples and records every sample; it
-ends ``post_samples`` after the core reports ``landed``, or as a miss after
+ends ``post_samples`` after the core reports ``landed`` (a miss, caught, if
+the armature has bounced off the seat by then), or as a miss after
 ``max_samples``, or as soon as the armature turns away from its target (it
 fell short, or hit and bounced off).  A miss that leaves the armature off
 the target seat is caught on a seat within the same event (phase
@@ -182,7 +183,10 @@ class ValveEventRunner:
         elif self._landed_at is None:
             self._landed_at = k
         if self._landed_at is not None and k - self._landed_at >= self.post_samples:
-            return (u_l, u_u), self._finish(True, rec.event)
+            if not (self.recovery_samples and self.recovery.off_seat(rec.event)):
+                return (u_l, u_u), self._finish(True, rec.event)
+            # the core holds a landing the armature has bounced off: a miss, caught
+            rec.recover_index = k + 1
         if (self._landed_at is None and self.recovery.lost()) or k + 1 >= self.max_samples:
             if self.recovery_samples:
                 rec.recover_index = k + 1     # caught next sample (near a seat: held there)
