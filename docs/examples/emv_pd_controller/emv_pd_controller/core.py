@@ -10,7 +10,8 @@ leaves the upper seat and is caught by the lower coil.
   ``u_l = u_hold + kp * (y - y_r) + kd * (v - v_r)`` (V, with y in m) on a
   reference that approaches the seat at ``landing_speed``, velocity from
   differences of y (noisy: 0.1 mm of sensor noise is 1 m/s at 10 kHz);
-* landed within 10 um of the seat: the hold voltage.
+* landed within 10 um of the seat: the full supply while it is off the seat
+  or the coil below the hold current, else the hold voltage.
 
 Its defaults land hoffmann2003 from a held seat at 0.13 m/s in 4.1 ms
 (``emv_controller.closed_loop.simulate_event``, no noise): worse than the
@@ -46,9 +47,14 @@ class PDController(EventController):
         v = 0.0 if self._y_prev is None else (s.y - self._y_prev) / self.sample_time
         self._y_prev = s.y
         u_u = self.release_voltage(s)
-        if landed(s.y, y_seat):
+        if self.phase == 'landed' or landed(s.y, y_seat):
+            # hold what touched: the full supply while the armature is off the
+            # seat or the coil below the hold current (the hold voltage alone
+            # would take the coil's L/R to get there, and the spring pulls a
+            # bouncing armature off meanwhile)
             self.phase = 'landed'
-            return self.clip(self.u_hold), u_u
+            held = landed(s.y, y_seat) and s.i_l >= self.u_hold / self.model.coil_resistance()
+            return self.clip(self.u_hold if held else self.supply), u_u
         if self.switch_index is None and s.y + y_seat < self.switch_gap:
             self.phase, self.switch_index = 'feedback', s.k
             self.y_fb, self.v_fb = s.y, v
