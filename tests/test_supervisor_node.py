@@ -194,8 +194,8 @@ def test_a_controller_on_another_sample_time_is_an_error_naming_both_values(ros_
     sup, stub, ex = run(ros_context, {'summary': {'model': 'hoffmann2003', 'sample_time': 2e-4}},
                         cycles=2)
     spin_until(ex, lambda: finished(sup))
-    assert sup.failure == ('stub_controller has sample_time 0.0002, ilc_supervisor has 0.0001: '
-                         'every node of the graph must have the same')
+    assert sup.failure == (f'stub_controller (pid {os.getpid()}) has sample_time 0.0002, '
+                           'ilc_supervisor has 0.0001: every node of the graph must have the same')
     assert sup.status()['fault'] == sup.failure
     end = time.monotonic() + 0.5
     while time.monotonic() < end:

@@ -21,6 +21,7 @@ writers has matched (``outputs``), again whenever a count changes; a waiter
 compares them with the readers it sees (:meth:`ReadyWatch.matched`).
 """
 
+import os
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -58,7 +59,9 @@ class _Status:
         self.instance = uuid.uuid4().hex
         self.outputs = outputs
         self._name = node.get_name()
-        self._summary = [KeyValue(key=k, value=str(v)) for k, v in summary.items()]
+        # the pid names the process when a node of another graph answers
+        self._summary = [KeyValue(key=k, value=str(v))
+                         for k, v in dict(summary, pid=os.getpid()).items()]
         # the node keeps its publishers: the latched sample lives as long as the node
         self._pub = node.create_publisher(DiagnosticStatus, READY, READY_QOS)
         self._reported = None
@@ -82,7 +85,8 @@ def disagreement(own_name, own, name, summary):
     :data:`AGREED` parameter both carry; None where they agree."""
     for key in AGREED:
         if key in own and key in summary and not _same(own[key], summary[key]):
-            return (f'{name} has {key} {summary[key]}, {own_name} has {own[key]}: '
+            pid = f" (pid {summary['pid']})" if 'pid' in summary else ''
+            return (f'{name}{pid} has {key} {summary[key]}, {own_name} has {own[key]}: '
                     'every node of the graph must have the same')
     return None
 
