@@ -21,8 +21,8 @@ from scipy.optimize import brentq
 from emv_common.schema import MEASUREMENT
 
 __all__ = ['EventController', 'Feedforward', 'Mirrored', 'PHASES', 'Sample',
-           'CurrentLimit', 'demagnetising_voltage', 'float_rows', 'hold_voltage', 'landed',
-           'limit_current', 'seat_of']
+           'CurrentLimit', 'demagnetising_voltage', 'float_rows', 'hold_flux', 'hold_voltage',
+           'landed', 'limit_current', 'seat_of']
 
 #: one sensor sample, /emv/measurement's fields with k = samples since the
 #: release in place of n; phi_l / phi_u may be NaN where the bench has no flux sensor
@@ -145,6 +145,14 @@ def hold_voltage(model, margin=1.5):
         return accel(i) - (1.0 - margin) * accel(0.0)
     i_hold = brentq(net, 0.0, 1.0e3)
     return model.coil_resistance() * i_hold
+
+
+def hold_flux(model, hold=None):
+    """Flux linkage (Vs) of a seated coil in the steady state of ``hold`` V
+    (default :func:`hold_voltage`): what a release starts from once the seat
+    has been held long enough (the models are symmetric: either seat)."""
+    return model.fluxes(model.seated_state(-1, hold_voltage(model) if hold is None
+                                           else hold))[0]
 
 
 class EventController:

@@ -51,7 +51,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, minimize_scalar
 
-from emv_controller.base import LANDED_GAP, EventController, Sample, hold_voltage, landed
+from emv_controller.base import (LANDED_GAP, EventController, Sample, hold_flux, hold_voltage,
+                                 landed)
 from emv_controller.linearise import linearise_at_contact
 from emv_plant.simulator import rk4_step
 
@@ -215,9 +216,9 @@ class PositionFluxController(EventController):
         self.position_filter = float(position_filter)
         self.vc_min, self.vc_max = float(vc_min), float(vc_max)
         self.release_voltage = -self.supply if release_voltage is None else float(release_voltage)
-        self.lam_hold = model.fluxes(model.seated_state(-1, self.u_hold))[0]
+        self.lam_hold = hold_flux(model, self.u_hold)
         # landed: a flux just above lambda_eq holds the seat without pulling a
-        # falsely detected (noisy) landing in hard; hold_voltage does the rest
+        # falsely detected (noisy) landing in hard; the ramp to lam_hold does the rest
         self.lam_seat = self.lam_eq + 0.02 * (self.lam_hold - self.lam_eq)
         self.travel_time = None if travel_time is None else float(travel_time)
         self.preset_voltage = 0.0 if preset_voltage is None else float(preset_voltage)

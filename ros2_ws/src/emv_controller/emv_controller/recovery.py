@@ -29,7 +29,7 @@ at the swing's turning points does not flip the pull.
 
 import math
 
-from emv_controller.base import demagnetising_voltage
+from emv_controller.base import demagnetising_voltage, hold_flux
 
 __all__ = ['Recovery']
 
@@ -57,7 +57,7 @@ class Recovery:
                  settle=10, alpha=0.5, beta=0.1, deadband=0.2, lost=0.8e-3):
         self.model, self.t = model, float(sample_time)
         self.supply, self.hold = float(supply), float(hold)
-        self.lam_hold = model.fluxes(model.seated_state(-1, self.hold))[0]
+        self.lam_hold = hold_flux(model, self.hold)
         self.capture, self.still, self.settle = float(capture), float(still), int(settle)
         self.alpha, self.beta, self.deadband = float(alpha), float(beta), float(deadband)
         self.lost_gap = float(lost)

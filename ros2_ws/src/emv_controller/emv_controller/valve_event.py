@@ -187,6 +187,7 @@ class ValveEventRunner:
                 return (u_l, u_u), self._finish(True, rec.event)
             # the core holds a landing the armature has bounced off: a miss, caught
             rec.recover_index = k + 1
+            return (u_l, u_u), None
         if (self._landed_at is None and self.recovery.lost()) or k + 1 >= self.max_samples:
             if self.recovery_samples:
                 rec.recover_index = k + 1     # caught next sample (near a seat: held there)

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from emv_common.schema import EVENT_RECORD
-from emv_controller.base import Feedforward, hold_voltage
+from emv_controller.base import Feedforward, hold_flux
 from emv_controller.closed_loop import simulate_event
 from emv_controller.registry import make_controller
 from emv_ilc.energy import EnergyLoop, calibrate, outcome
@@ -177,9 +177,8 @@ def _energy_learner(core, model, sample_time, supply, params):
     boost = ()
     cal = calibrated(boost)
     if cal.v_star > 2.0 * params['v_target']:     # no soft on-time landing at a constant level
-        hold = model.fluxes(model.seated_state(1, hold_voltage(model)))[1]
         n = release_boost(event, supply, params['travel_limit'],
-                          math.ceil(hold / (supply * sample_time)))
+                          math.ceil(hold_flux(model) / (supply * sample_time)))
         if n:
             boosted = calibrated((supply,) * n)
             if boosted.v_star < cal.v_star:
