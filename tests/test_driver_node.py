@@ -301,7 +301,7 @@ def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_c
     h = EVENT_RECORD.header
     for header, rows in client.records:
         event, seat = int(header[h.i_event]), int(header[h.i_seat])
-        assert seat in (-1, 1)
+        assert seat in (-1, 1), outs[1]          # the loop's log says why
         # the record's seat is the sensors' (the recovery holds an armature it
         # finds near a seat): one the device never saw arrive has no truth,
         # and then the sensors' figure must be unknown

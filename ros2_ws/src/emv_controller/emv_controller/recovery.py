@@ -119,10 +119,14 @@ class Recovery:
             # far more than the hold flux, and the hold voltage alone would
             # take the seated coil's time constant (0.12 s on peterson2006) to
             # shed it; the next release would fight it.  Dead-beat to the hold
-            # flux instead (seed 002 Eq. (19) from the current at the seat).
+            # flux instead (seed 002 Eq. (19) from the current at the seat),
+            # never above the hold voltage: it sheds flux, and a dead-beat rise
+            # that a real-time loop held over skipped slots, from the flux of a
+            # current read as if at the seat, drove a coil past the driver's
+            # current trip under load
             i = i_l if target < 0 else i_u
             u = (self.lam_hold - m.flux_from_current(i, 0.0)) / t + m.coil_resistance() * i
-            u = min(max(u, -self.supply), self.supply)
+            u = min(max(u, -self.supply), self.hold)
             return (u, empty_u) if target < 0 else (empty_l, u)
         # heading for a seat: pull with its coil from the far turning point on,
         # so its flux is up (its L/R is about a millisecond) when the armature nears
