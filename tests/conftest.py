@@ -13,6 +13,10 @@ a participant an earlier test of this run left behind.  Two things give that:
   ends (FastDDS: 20 s): a supervisor test then counted a stale controller
   and resynchronised (the known flake of test_supervisor_node).  The
   claim is given back when the test ends and rests 30 s before reuse.
+* A test leaves no process behind.  When it ends, every process still
+  running on its domain gets 10 s to exit and is then stopped, and the test
+  is reported with a warning naming what it left (such a node, alive past
+  the cool-down, once met the next test on the reused id).
 
 Ctrl-C reaches the children.  A suite started in the background of a
 non-interactive shell (``cmd &``) inherits SIGINT ignored, and so would
@@ -24,6 +28,8 @@ SIGINT at its default.
 
 import os
 import signal
+import time
+import warnings
 
 import pytest
 
@@ -34,11 +40,44 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def _command(pid):
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            return f.read().replace(b'\0', b' ').decode(errors='replace').strip()
+    except OSError:
+        return '?'
+
+
+def _stop_leftovers(domain, nodeid, grace=10.0):
+    """Give the processes still on ``domain`` ``grace`` s, then stop them; warn."""
+    deadline = time.monotonic() + grace
+    left = domains.holders(domain)
+    while left and time.monotonic() < deadline:
+        time.sleep(0.2)
+        left = domains.holders(domain)
+    if not left:
+        return
+    names = [f'{pid} {_command(pid)[:120]}' for pid in left]
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        for pid in left:
+            try:
+                os.kill(pid, sig)
+            except ProcessLookupError:
+                pass
+        time.sleep(2.0)
+        left = domains.holders(domain)
+        if not left:
+            break
+    warnings.warn(f'{nodeid} left {len(names)} process(es) running on ROS domain {domain} '
+                  f'{grace:.0f} s after it ended (stopped now): ' + '; '.join(names))
+
+
 @pytest.fixture
-def ros_domain():
+def ros_domain(request):
     """A ROS_DOMAIN_ID no concurrent or recent run uses (for child processes)."""
     domain = domains.claim()
     yield domain
+    _stop_leftovers(domain, request.node.nodeid)
     domains.release(domain)
 
 

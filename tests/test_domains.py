@@ -50,3 +50,27 @@ def test_command_line_claims_for_the_named_process(pool):
                        capture_output=True, text=True, check=True)
     domain = int(r.stdout)
     assert domain in domains.POOL and (pool / str(domain)).read_text() == '1'
+
+
+def test_an_id_a_living_process_runs_on_is_not_handed_out(pool, monkeypatch):
+    import os
+    import time
+    monkeypatch.setattr(domains, 'COOLDOWN', 0.0)
+    first = domains.claim()
+    domains.release(first)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(first))
+    node = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'], env=env)
+    try:
+        deadline = time.monotonic() + 10.0
+        while node.pid not in domains.holders(first) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert node.pid in domains.holders(first)
+        others = [domains.claim() for _ in range(len(domains.POOL) - 1)]
+        assert first not in others            # a left-behind node still runs on it
+        with pytest.raises(RuntimeError, match='in use'):
+            domains.claim()
+    finally:
+        node.kill()
+        node.wait()
+    assert domains.holders(first) == []
+    assert domains.claim() == first

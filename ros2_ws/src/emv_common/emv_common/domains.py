@@ -11,7 +11,12 @@ counted a stale controller and resynchronised).
 Claims are files ``<id>`` in :func:`claim_dir` holding the owner's pid;
 one lock file serialises claiming.  A claim whose owner died without
 giving it back counts as given back when it is first found dead (the
-cool-down runs from then).  The pool is the ids whose DDS ports stay clear
+cool-down runs from then).  A given-back id is not free either while
+any living process on this host still runs on it (``ROS_DOMAIN_ID`` in its
+environment, read from ``/proc``): a node a run left behind outlives its
+owner's claim, and a run on the reused id would see its endpoints (a
+supervisor found a plant_node of another model).  The cool-down then runs
+from the last time such a process was seen.  The pool is the ids whose DDS ports stay clear
 of Linux's ephemeral port range (ROS 2's "domain ID" guidance: 0-101 and
 215-232); 0 is left to whatever runs on the default domain.
 
@@ -28,7 +33,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ['COOLDOWN', 'POOL', 'claim', 'claim_dir', 'release']
+__all__ = ['COOLDOWN', 'POOL', 'claim', 'claim_dir', 'holders', 'release']
 
 #: domain ids handed out
 POOL = tuple(range(1, 102)) + tuple(range(215, 233))
@@ -54,13 +59,46 @@ def _alive(pid):
     return True
 
 
-def _free(path, now):
-    """True when the claim file ``path`` may be taken over now."""
+def _domains_in_use():
+    """{domain id: [pid, ...]} of the living processes whose environment sets one.
+
+    Read from ``/proc/<pid>/environ`` (the environment a process was started
+    with, which is what rclpy reads); processes of other users are unreadable
+    and skipped.
+    """
+    found = {}
+    for entry in Path('/proc').iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            env = (entry / 'environ').read_bytes()
+        except OSError:
+            continue
+        for var in env.split(b'\0'):
+            if var.startswith(b'ROS_DOMAIN_ID='):
+                try:
+                    found.setdefault(int(var[14:]), []).append(int(entry.name))
+                except ValueError:
+                    pass
+                break
+    return found
+
+
+def holders(domain):
+    """Pids of the living processes on this host started on ``domain``."""
+    return sorted(_domains_in_use().get(int(domain), []))
+
+
+def _free(path, now, in_use=()):
+    """True when the claim file ``path`` may be taken over now.
+
+    ``in_use``: the domain ids some living process runs on.
+    """
     try:
         text = path.read_text().strip()
         mtime = path.stat().st_mtime
     except FileNotFoundError:
-        return True
+        text, mtime = _RELEASED, now - COOLDOWN
     if text != _RELEASED:
         try:
             owner = int(text)
@@ -69,6 +107,9 @@ def _free(path, now):
         if owner is not None and _alive(owner):
             return False
         path.write_text(_RELEASED)       # died holding it: given back now
+        return False
+    if int(path.name) in in_use:
+        path.write_text(_RELEASED)       # a process still runs on it: cool down from now
         return False
     return now - mtime >= COOLDOWN
 
@@ -84,14 +125,15 @@ def claim(pid=None):
     with open(folder / 'lock', 'a') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         now = time.time()
+        in_use = _domains_in_use()
         for j in range(len(POOL)):
             domain = POOL[(start + j) % len(POOL)]
             path = folder / str(domain)
-            if _free(path, now):
+            if _free(path, now, in_use):
                 path.write_text(str(pid))
                 return domain
-    raise RuntimeError(f'no free ROS_DOMAIN_ID: all {len(POOL)} of the pool are claimed or '
-                       f'cooling down ({COOLDOWN:.0f} s) in {folder}')
+    raise RuntimeError(f'no free ROS_DOMAIN_ID: all {len(POOL)} of the pool are claimed, in '
+                       f'use or cooling down ({COOLDOWN:.0f} s) in {folder}')
 
 
 def release(domain):
