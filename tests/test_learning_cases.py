@@ -27,24 +27,16 @@ def test_soft_without_gas(case):
     _judge(case)
 
 
-@pytest.mark.xfail(strict=True, reason='each gas-force step moves the boundary of the fractured '
-                   'landing map by about 2.2 V (1.1 V per N, hoffmann2003), so the first event '
-                   'after it lands late; above about 6 N the lqr loop lands on time no softer '
-                   'than about 0.1 m/s at any constant preset (the flux at the switch that the '
-                   'energy needs also pulls the armature in too fast)')
-def test_case2_opposing_gas_force_ramp():
-    _judge('case2+')
+@pytest.mark.parametrize('case', ['case2+', 'case2-'])
+def test_gas_force_ramp(case):
+    _judge(case)
 
 
-@pytest.mark.xfail(strict=True, reason='closing events that touch the upper seat with too '
-                   'little flux leave it, and the simulator then applies the opening gas force '
-                   '(up to -20 N at the upper seat), which pulls them off every time: caught, '
-                   'but counted as misses')
-def test_case2_aiding_gas_force_ramp():
-    _judge('case2-')
-
-
-@pytest.mark.xfail(strict=True, reason='as case 2+: the openings above about 6 N of gas force')
+@pytest.mark.xfail(strict=True, reason='under noise the in-flight force estimate scatters by '
+                   'about 4 N from event to event, more than a 2 N step moves it (1.6 N), so '
+                   'the step feedforward stays off and the first opening after a step lands '
+                   'late; between 4 and 6 N and above 16 N the landing map has creeps of '
+                   '4.6-6.5 ms between the late and the on-time branch (63/80 openings soft)')
 def test_case4_noise_and_gas_force_ramp():
     _judge('case4')
 

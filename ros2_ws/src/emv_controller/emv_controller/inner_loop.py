@@ -202,9 +202,14 @@ class InnerLoop:
         self.events += 1
         self._auto_at = rec.rows[-1][1] + round(self.params['auto_interval']
                                                 / self.params['sample_time'])
-        return (f"cycle {rec.cycle} {event_name(rec.event)}: "
+        line = (f"cycle {rec.cycle} {event_name(rec.event)}: "
                 f"{'landed' if rec.landed else 'MISSED'}, switch k={rec.switch_index}, "
                 f"y_fb={rec.y_fb * 1e3:+.3f} mm, v_fb={rec.v_fb:+.3f} m/s, {len(rec.rows)} samples")
+        steps = self.runner.force_steps.get(rec.event)
+        if steps is not None and steps.change is not None:
+            line += (f', gas-force step: estimate {steps.change:+.2f} N at mid-stroke, preset '
+                     f'{steps.offset:+.2f} V after it, {steps.persistent:+.2f} V from the next event')
+        return line
 
     @property
     def auto_done(self):

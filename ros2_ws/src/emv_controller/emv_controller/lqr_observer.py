@@ -29,6 +29,7 @@ import numpy as np
 
 from emv_controller.base import EventController, float_rows, hold_voltage
 from emv_controller.estimators import DEFAULT_PROCESS, ESTIMATORS, make_estimator
+from emv_controller.force_steps import Y_CHECK
 from emv_controller.linearise import linearise_at_contact
 
 __all__ = ['LQRObserverController', 'desired_trajectory']
@@ -50,6 +51,13 @@ _LANDED_GAP = 1.0e-5
 # samples hovers: the linear loop holds it off the seat against a force it does
 # not model (seen: -4 N of gas force on a valve that touched its seat and left)
 _HOVER_GAP, _HOVER_SPEED, _HOVER_SAMPLES = 0.3e-3, 0.05, 10
+# ... and is pulled in by a voltage rising from the last one by
+# U0 (exp(t / tau) - 1): slowly first, the full supply after about 2 ms.  Hovering
+# microns short, the flux is a little too low: the full supply at once (as
+# before) landed such a creep at 0.2-0.3 m/s (gas force of 18 N, 21 um off the
+# seat), this ramp at 0.07 m/s; it lifted the opening events below 0.1 m/s of
+# the gas-force ramp cases from 68 to 76 of 80 (no noise) and from 52 to 65 (noise)
+_HOVER_U0, _HOVER_TAU = 1.9, 0.38e-3
 # an estimate that touched the seat and moves away within this gap (m) is
 # pulled back (seen: a closing valve pulled off its seat with too little flux,
 # the opening gas force then pulling it further)
@@ -166,6 +174,11 @@ class LQRObserverController(EventController):
         self.preset_voltage = lin.u0 if u_pre is None else float(u_pre)
         self.u_hold = hold_voltage(model)
         self.i_eq = lin.u0 / model.coil_resistance()
+        #: a :class:`~emv_controller.force_steps.ForceSteps` of the event's direction
+        #: (set by the event runner), or None
+        self.force_steps = None
+        #: the estimator tracks a force: the runner may feed its steps forward
+        self.force_feedforward = 'force' in getattr(self.estimator, 'augment', ())
         self.start()
 
     def start(self, feedforward=None):
@@ -182,6 +195,9 @@ class LQRObserverController(EventController):
         self._holding = False
         self._planned_landing = 0
         self._last_u = (0.0, 0.0)
+        self._ramp_from = None      # the hover pull-in's first voltage
+        if self.force_steps is not None:
+            self.force_steps.begin()
 
     def _state_from_estimate(self, x):
         # with zero inputs x_hat = Cd z, so z = Cd^-1 x_hat
@@ -190,8 +206,17 @@ class LQRObserverController(EventController):
     def _preset(self, k):
         ff = self.feedforward
         if ff is not None and len(ff.u_pre):
-            return float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
-        return self.preset_voltage
+            u = float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
+        else:
+            u = self.preset_voltage
+        steps = self.force_steps
+        if steps is None:
+            return u
+        if not steps.checked:
+            e = self.estimator.estimate
+            if e.y <= Y_CHECK:
+                steps.check(e.force)
+        return u + steps.offset
 
     def _reference(self, j, y_d):
         """The feedforward's reference ``j`` samples after the switch, else ``y_d``."""
@@ -215,6 +240,17 @@ class LQRObserverController(EventController):
         gap = x_hat[0] + self._y0 + self._y_seat
         return self._hover >= _HOVER_SAMPLES or (self._touched and x_hat[1] > 0.0
                                                  and gap < _RECAPTURE_GAP)
+
+    def _pull_in_voltage(self, x_hat):
+        """Full supply for an armature being pulled off; from a hover the ramp
+        of ``_HOVER_U0``, ``_HOVER_TAU`` on the voltage it hovered at."""
+        if self._touched and x_hat[1] > 0.0:
+            return self.supply
+        if self._ramp_from is None:
+            self._ramp_from, self._ramp_n = self._last_u[0], 0
+        self._ramp_n += 1
+        t = self._ramp_n * self.sample_time
+        return min(self.supply, self._ramp_from + _HOVER_U0 * math.expm1(t / _HOVER_TAU))
 
     def _observe(self, s):
         """State estimate (deviations from the contact point) before this
@@ -267,7 +303,7 @@ class LQRObserverController(EventController):
             # seat-equilibrium current itself leaves a touch at the noise's mercy
             self._holding = s.i_l >= _HOLD_MARGIN * self.i_eq
         if self.phase == 'feedback' and self._pull_in(x_hat):
-            u_l = self.supply
+            u_l = self._pull_in_voltage(x_hat)
         elif self.phase == 'feedback':
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
@@ -296,6 +332,8 @@ class LQRObserverController(EventController):
             hovering = self.estimator is not None and gap < _HOVER_GAP and \
                 abs(x_hat[1]) < _HOVER_SPEED
             self._hover = self._hover + 1 if hovering else 0
+            if not hovering:
+                self._ramp_from = None
             self._touched = self._touched or gap < _LANDED_GAP
             # with a noisy sensor the observer's estimate never rests within 10 um:
             # then the plan's own landing time (plus a margin) says landed (an

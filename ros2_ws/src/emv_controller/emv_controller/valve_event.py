@@ -19,6 +19,7 @@ import math
 
 from emv_common.schema import EVENT_RECORD
 from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage, seat_of
+from emv_controller.force_steps import ForceSteps, design_for
 from emv_controller.recovery import Recovery
 
 __all__ = ['EventRecord', 'ValveEventRunner', 'WrongState']
@@ -92,6 +93,12 @@ class ValveEventRunner:
         self._landed_at = None
         #: the exception of a failed core, until :meth:`take_core_error`
         self.core_error = None
+        #: per direction, the feedforward of gas-force steps its estimator sees in
+        #: flight (cores with ``force_feedforward``; designed here by simulation)
+        self.force_steps = {}
+        if getattr(core, 'force_feedforward', False):
+            gains = design_for(core)
+            self.force_steps = {OPEN: ForceSteps(gains), CLOSE: ForceSteps(gains)}
 
     @property
     def busy(self):
@@ -114,6 +121,8 @@ class ValveEventRunner:
         if event == self.seat:
             raise WrongState(f"valve command {'close' if event > 0 else 'open'}: "
                              'the valve is already there')
+        if self.force_steps:
+            self.core.force_steps = self.force_steps[event]
         self._runner = self.core if event == OPEN else Mirrored(self.core)
         self._runner.start(self.feedforward[event])
         self._skip = getattr(self.core, 'skip', None)   # optional for a plug-in core
