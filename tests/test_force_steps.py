@@ -120,3 +120,15 @@ def test_the_event_line_names_a_step_it_fed_forward():
     steps.begin()
     steps.check(1.6)
     assert 'gas-force step' not in loop.finished(rec)
+
+
+def test_a_model_without_an_on_time_landing_runs_without_the_feedforward():
+    """The paper's printed hoffmann parameters land nothing on time below the
+    supply: no gains, the loop runs without the feedforward and says why."""
+    loop = InnerLoop(check_specs(PARAMETERS, {'model': 'hoffmann2003_printed'}),
+                     lambda *a: None)
+    assert loop.runner.force_steps == {}
+    assert 'no gas-force step feedforward (no design on hoffmann2003_printed: no preset' \
+        in loop.describe()
+    assert 'gas-force steps fed forward' in InnerLoop(
+        check_specs(PARAMETERS, {'model': 'hoffmann2003'}), lambda *a: None).describe()

@@ -125,7 +125,7 @@ class FixedCorrection:
         self.offset = self.gain * (force - self.ref)
 
 
-def design(boundary, step=2.0):
+def design(boundary, supply, step=2.0):
     """:class:`ForceStepGains` from ``boundary(peak, steps, bracket)``.
 
     ``boundary`` returns the lowest constant preset (V) that lands on time
@@ -135,21 +135,32 @@ def design(boundary, step=2.0):
     persistent gain is the boundary's move per N of checkpoint estimate;
     the event gain scales a trial correction at that gain to the one that
     puts the boundary back (it moves linearly in the gain, measured).
+    Raises ValueError where the design model gives no such gains (no on-time
+    landing below the ``supply``, a boundary moving more than 10 V per N).
     """
     probe = FixedCorrection()
     u0 = boundary(0.0, probe, None)
     f0 = probe.force
+    if f0 is None or u0 >= supply:
+        raise ValueError(f'no preset up to the {supply:g} V supply lands on time')
     gains = {}
     for sign, name in ((1.0, 'up'), (-1.0, 'down')):
-        bracket = (u0 - 4.0 * step, u0 + 4.0 * step)
-        u1 = boundary(sign * step, probe, bracket)
+        for width in (4.0, 10.0):           # volts per newton of the step
+            bracket = (max(u0 - width * step, 0.0), min(u0 + width * step, supply))
+            u1 = boundary(sign * step, probe, bracket)
+            if u1 not in bracket:
+                break
         f1 = probe.force
-        if f0 is None or f1 is None or not sign * (f1 - f0) > 0.0 or not sign * (u1 - u0) > 0.0:
-            raise ValueError(f'force steps: a {sign * step:+g} N gas force moved the checkpoint '
-                             f'estimate from {f0} to {f1} N and the boundary by {u1 - u0:+.3f} V')
+        if f1 is None or not sign * (f1 - f0) > 0.0 or not sign * (u1 - u0) > 0.0 \
+                or u1 in bracket:
+            raise ValueError(f'a {sign * step:+g} N gas force moved the checkpoint estimate '
+                             f'from {f0:.3f} to {f1} N and the boundary by {u1 - u0:+.3f} V')
         persist = (u1 - u0) / (f1 - f0)
         trial = boundary(sign * step, FixedCorrection(persist, f0), bracket)
         effect = (u1 - trial) / (u1 - u0)    # of the move, what the trial took back
+        if not 0.1 < effect < 10.0:
+            raise ValueError(f'a correction after mid-stroke took back {effect:.2f} of the '
+                             f"boundary's move under {sign * step:+g} N")
         gains['persist_' + name] = persist
         gains['event_' + name] = persist / effect
     return ForceStepGains(**gains)
@@ -180,4 +191,4 @@ def design_for(core, travel_limit=4.5e-3, iterations=14):
             lo, hi = (lo, mid) if on_time(peak, mid, steps) else (mid, hi)
         on_time(peak, hi, steps)       # leaves ``steps`` with the boundary's estimate
         return hi
-    return design(boundary)
+    return design(boundary, core.supply)

@@ -95,9 +95,9 @@ class InnerLoop:
             self.compiled = False
             core = make_controller(p['controller'], model, p['sample_time'], supply,
                                    p['estimator'])
-        self.design_time = time.monotonic() - t0
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
                                        p['max_event_samples'], p['post_landing_samples'])
+        self.design_time = time.monotonic() - t0
         self.rejected = Counter()
         self.events = 0
         self.plant_restarts = 0
@@ -127,7 +127,10 @@ class InnerLoop:
         core = self.runner.core
         return (f"controller {core.name} ({core.reference}) on model {core.model.name}, "
                 f"supply {self.params['supply_voltage']} V, hold {self.runner.u_hold:.3g} V, "
-                f"designed in {self.design_time:.2f} s{', compiled' if self.compiled else ''}")
+                f"designed in {self.design_time:.2f} s{', compiled' if self.compiled else ''}"
+                + (', gas-force steps fed forward' if self.runner.force_steps else
+                   f', no gas-force step feedforward ({self.runner.force_steps_off})'
+                   if getattr(core, 'force_feedforward', False) else ''))
 
     # -- measurements ---------------------------------------------------------
 

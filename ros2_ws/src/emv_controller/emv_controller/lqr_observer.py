@@ -56,7 +56,7 @@ _HOVER_GAP, _HOVER_SPEED, _HOVER_SAMPLES = 0.3e-3, 0.05, 10
 # microns short, the flux is a little too low: the full supply at once (as
 # before) landed such a creep at 0.2-0.3 m/s (gas force of 18 N, 21 um off the
 # seat), this ramp at 0.07 m/s; it lifted the opening events below 0.1 m/s of
-# the gas-force ramp cases from 68 to 76 of 80 (no noise) and from 52 to 65 (noise)
+# the gas-force ramp cases from 68 to 76 of 80 (no noise) and from 52 to 63 (noise)
 _HOVER_U0, _HOVER_TAU = 1.9, 0.38e-3
 # an estimate that touched the seat and moves away within this gap (m) is
 # pulled back (seen: a closing valve pulled off its seat with too little flux,

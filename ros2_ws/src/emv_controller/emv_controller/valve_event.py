@@ -96,9 +96,16 @@ class ValveEventRunner:
         #: per direction, the feedforward of gas-force steps its estimator sees in
         #: flight (cores with ``force_feedforward``; designed here by simulation)
         self.force_steps = {}
+        #: why the core's estimator has no step feedforward (None: it has)
+        self.force_steps_off = 'the core has no force estimate'
         if getattr(core, 'force_feedforward', False):
-            gains = design_for(core)
-            self.force_steps = {OPEN: ForceSteps(gains), CLOSE: ForceSteps(gains)}
+            try:
+                gains = design_for(core)
+            except (ValueError, ArithmeticError) as err:   # the design model gives none
+                self.force_steps_off = f'no design on {core.model.name}: {err}'
+            else:
+                self.force_steps = {OPEN: ForceSteps(gains), CLOSE: ForceSteps(gains)}
+                self.force_steps_off = None
 
     @property
     def busy(self):
