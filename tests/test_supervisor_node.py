@@ -35,11 +35,12 @@ class StubController(Node):
     the writers whose matches it reports (readiness); ``diagnostics``: it
     reports on /diagnostics at start and every 0.2 s while ``alive``.
     ``misbehave``: cycle -> 'silent' (no record), 'dies' (no record, no more
-    diagnostics), 'twice',
+    diagnostics), 'twice', 'slow' (its 40 samples ``SLOW_SAMPLE`` s apart),
     'bad_shape', or 'restart' (no record; the plant is dead for
     ``RESTART_GAP`` s, then a new one waits at sample 0, valve closed)."""
 
     RESTART_GAP = 0.8
+    SLOW_SAMPLE = 0.03
 
     def __init__(self, context, misbehave=None, late=0.0, summary=None, outputs=None,
                  diagnostics=False):
@@ -95,17 +96,33 @@ class StubController(Node):
             self.alive = False
         if how in ('silent', 'restart', 'dies') or self.dead_until is not None:
             return
-        rows = []
+        rows, truths = [], []
         for k in range(40):
             n = n0 + k
             seat = -event if k < 2 else (0.0 if k < 35 else event)
-            self.waits_at = (n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat)
-            self.truth.publish(wire.pack(PLANT_TRUTH, self.waits_at))
+            truths.append((n, n * T, 0.0, 0.0, 0.0, 0.0, 0.0, seat))
             y = -event * 4e-3 * math.cos(math.pi * k / 35) if k < 35 else event * 4e-3
             rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
                          y + 1e-5 if k > 30 else math.nan, math.nan))
-        self.contact.publish(wire.pack(PLANT_CONTACT, ((n0 + 34.5) * T, event * 0.2, event)))
         header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0, -1.0, event)
+        if how == 'slow':       # one sample every SLOW_SAMPLE s, then the record
+            def tick():
+                self._publish_sample(truths.pop(0))
+                if not truths:
+                    self.destroy_timer(self._slow)
+                    self._finish(cycle, event, n0, header, rows, how)
+            self._slow = self.create_timer(self.SLOW_SAMPLE, tick)
+            return
+        for truth in truths:
+            self._publish_sample(truth)
+        self._finish(cycle, event, n0, header, rows, how)
+
+    def _publish_sample(self, truth):
+        self.waits_at = truth
+        self.truth.publish(wire.pack(PLANT_TRUTH, truth))
+
+    def _finish(self, cycle, event, n0, header, rows, how):
+        self.contact.publish(wire.pack(PLANT_CONTACT, ((n0 + 34.5) * T, event * 0.2, event)))
         if how == 'bad_shape':
             msg = wire.pack(EVENT_RECORD, header, rows)
             msg.data = list(msg.data)[:-3]
@@ -221,6 +238,17 @@ def test_bad_duplicate_and_missing_records_are_skipped(ros_context):
     reasons = [s[2] for s in sup.sup.skipped]
     assert reasons.count('unexpected') == 1 and reasons.count('timeout') == 2
     assert sup.rejected['unexpected_record'] == 1
+
+
+def test_a_slow_event_whose_plant_advances_is_not_timed_out(ros_context):
+    """A caught miss runs 600 lock-step samples; beside a test suite that took
+    5 s and its record came 3 ms after the 5 s timeout (the cycle was skipped
+    and its record rejected).  While the plant's samples advance the event is
+    alive: here 1.2 s of samples against a 0.5 s timeout."""
+    sup, stub, ex = run(ros_context, {'misbehave': {1: 'slow'}}, cycles=3, dwell=0.002,
+                        record_timeout=0.5)
+    spin_until(ex, lambda: sup.sup.done)
+    assert [r['cycle'] for r in sup.sup.results] == [0, 1, 2] and not sup.sup.skipped
 
 
 def test_after_a_record_timeout_a_silent_controller_gets_no_command(ros_context):

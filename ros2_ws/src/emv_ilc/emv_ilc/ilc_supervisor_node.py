@@ -114,7 +114,8 @@ PARAMETERS = (
          'written atomically after every cycle; if it exists at start-up the run resumes '
          'from it (schedule and learned feedforward)'),
     Spec('record_timeout', 5.0, '(0, 600] s (wall clock)', finite(0.0, 600.0, lo_open=True),
-         'a cycle whose record has not come after this long is skipped'),
+         'a cycle whose record has not come after this long, nor a new plant sample '
+         '(where the seats come per sample), is skipped'),
 )
 _TICK = 0.01
 _GRAPH_TOPICS = (CLOCK, MEASUREMENT.topic, PLANT_TRUTH.topic, PLANT_CONTACT.topic,
@@ -275,6 +276,10 @@ class SupervisorNode(Node):
             self._plant_restarted = True   # a new plant counts from sample 0 again
             self.truth.clear()
             self.contacts.clear()
+        elif self._sent_at and self._truth_n is not None and n > self._truth_n:
+            # the plant advances: the event is alive, however slowly the machine runs
+            # it (a caught miss of 600 lock-step samples took 5 s beside a test suite)
+            self._sent_at = time.monotonic()
         self._truth_n = n
         self.truth.append((t, seat))
 
