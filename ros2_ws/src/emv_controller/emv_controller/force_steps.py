@@ -35,12 +35,16 @@ an aiding step: the map is not symmetric.
 import math
 from collections import deque, namedtuple
 
-__all__ = ['FLOOR', 'FixedCorrection', 'ForceStepGains', 'ForceSteps', 'SIGMAS', 'design', 'design_for']
+__all__ = ['FLOOR', 'FixedCorrection', 'ForceStepGains', 'ForceSteps', 'SIGMAS', 'design',
+           'design_for']
 
 #: a change of the checkpoint estimate this many scatters off the mean is a step
+#: (at 4 the gate opened on two heavy-tailed events of a noisy run; a noise-free
+#: 2 N step is about 100 scatters)
 SIGMAS = 10.0
-#: ... and at least this large (N): below it no feedforward is needed (the
-#: boundary moves less than the energy loop's margin)
+#: ... and at least this large (N): ten times the event-to-event scatter of a
+#: noise-free run (0.02 N), so that the estimate's own variation with the
+#: learned level is never taken for a step
 FLOOR = 0.2
 #: events whose change of the estimate make up the scatter
 WINDOW = 20

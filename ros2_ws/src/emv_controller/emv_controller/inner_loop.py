@@ -211,7 +211,8 @@ class InnerLoop:
         steps = self.runner.force_steps.get(rec.event)
         if steps is not None and steps.change is not None:
             line += (f', gas-force step: estimate {steps.change:+.2f} N at mid-stroke, preset '
-                     f'{steps.offset:+.2f} V after it, {steps.persistent:+.2f} V from the next event')
+                     f'{steps.offset:+.2f} V after it, {steps.persistent:+.2f} V from the next '
+                     'event')
         return line
 
     @property
