@@ -8,7 +8,7 @@ from emv_common.parameters import check_specs
 from emv_controller.base import Feedforward
 from emv_controller.closed_loop import simulate_event
 from emv_controller.force_steps import (FLOOR, FixedCorrection, ForceStepGains, ForceSteps,
-                                        design_for)
+                                        design_for, landing_boundary)
 from emv_controller.inner_loop import PARAMETERS, InnerLoop
 from emv_controller.registry import make_controller
 from emv_controller.valve_event import EventRecord
@@ -64,18 +64,6 @@ def lqr_steps():
     return core, design_for(core)
 
 
-def _boundary(core, peak, steps, lo, hi):
-    for _ in range(14):
-        mid = 0.5 * (lo + hi)
-        core.force_steps = steps
-        r = simulate_event(core, core.model, held=True, settle=3, samples=200,
-                           gas_force_peak=peak, feedforward=Feedforward((mid,), ()))
-        core.force_steps = None
-        on_time = r.contact is not None and r.travel_time <= 4.5e-3
-        lo, hi = (lo, mid) if on_time else (mid, hi)
-    return hi
-
-
 @pytest.mark.parametrize('peak', [2.0, -2.0])
 def test_the_designed_event_gain_puts_the_landing_boundary_back(lqr_steps, peak):
     """A 2 N step moves the boundary of the constant preset by about 2 V; seen
@@ -84,11 +72,11 @@ def test_the_designed_event_gain_puts_the_landing_boundary_back(lqr_steps, peak)
     core, gains = lqr_steps
     assert min(gains) > 0.0
     probe = FixedCorrection()
-    u0 = _boundary(core, 0.0, probe, 60.0, 100.0)
-    moved = _boundary(core, peak, None, u0 - 8.0, u0 + 8.0)
+    u0 = landing_boundary(core, 0.0, probe, (60.0, 100.0))
+    moved = landing_boundary(core, peak, None, (u0 - 8.0, u0 + 8.0))
     assert abs(moved - u0) > 1.5
     gain = gains.event_up if peak > 0 else gains.event_down
-    back = _boundary(core, peak, FixedCorrection(gain, probe.force), u0 - 8.0, u0 + 8.0)
+    back = landing_boundary(core, peak, FixedCorrection(gain, probe.force), (u0 - 8.0, u0 + 8.0))
     assert abs(back - u0) < 0.1 * abs(moved - u0)
 
 
@@ -97,13 +85,12 @@ def test_a_hover_is_pulled_in_softly(lqr_steps):
     stalls microns short of the seat and hovers; pulled in by the ramp it
     lands late but below 0.1 m/s (the full supply at once: about 0.2 m/s)."""
     core, _ = lqr_steps
-    u18 = _boundary(core, 18.0, None, 80.0, 120.0)
+    u18 = landing_boundary(core, 18.0, None, (80.0, 120.0))
     for level in (u18 - 0.6, u18 - 0.3):
         r = simulate_event(core, core.model, held=True, settle=3, samples=200,
                            gas_force_peak=18.0, feedforward=Feedforward((level,), ()))
         assert r.contact is not None and r.travel_time > 4.5e-3
         assert abs(r.contact.v) < 0.1
-
 
 
 def test_the_event_line_names_a_step_it_fed_forward():

@@ -35,8 +35,11 @@ an aiding step: the map is not symmetric.
 import math
 from collections import deque, namedtuple
 
+from emv_controller.base import Feedforward
+from emv_controller.closed_loop import simulate_event
+
 __all__ = ['FLOOR', 'FixedCorrection', 'ForceStepGains', 'ForceSteps', 'SIGMAS', 'design',
-           'design_for']
+           'design_for', 'landing_boundary']
 
 #: a change of the checkpoint estimate this many scatters off the mean is a step
 #: (at 4 the gate opened on two heavy-tailed events of a noisy run; a noise-free
@@ -170,15 +173,15 @@ def design(boundary, supply, step=2.0):
     return ForceStepGains(**gains)
 
 
-def design_for(core, travel_limit=4.5e-3, iterations=14):
-    """:func:`design` for an event core (one with a ``force_steps`` slot and an
-    estimator with a force state) by simulation on its design model: events
-    from the held seat at constant preset levels, on time when landed within
-    ``travel_limit`` s."""
-    from emv_controller.base import Feedforward
-    from emv_controller.closed_loop import simulate_event
-
-    def on_time(peak, level, steps):
+def landing_boundary(core, peak, steps=None, bracket=None, travel_limit=4.5e-3,
+                     iterations=14):
+    """The lowest constant preset (V) with which ``core`` lands within
+    ``travel_limit`` s from the held seat under a gas force of ``peak`` N, with
+    ``steps`` in its ``force_steps`` slot: bisected ``iterations`` times within
+    ``bracket`` (``(lo, hi)`` V; None: 0 to the supply, 4 halvings more) on
+    the design model.  The last event runs at the result, so ``steps`` holds
+    the checkpoint estimate of that landing."""
+    def on_time(level):
         core.force_steps = steps
         try:
             r = simulate_event(core, core.model, sample_time=core.sample_time, held=True,
@@ -187,12 +190,17 @@ def design_for(core, travel_limit=4.5e-3, iterations=14):
         finally:
             core.force_steps = None
         return r.contact is not None and r.travel_time <= travel_limit
+    lo, hi = bracket or (0.0, core.supply)
+    for _ in range(iterations if bracket else iterations + 4):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if on_time(mid) else (mid, hi)
+    on_time(hi)
+    return hi
 
-    def boundary(peak, steps, bracket):
-        lo, hi = bracket or (0.0, core.supply)
-        for _ in range(iterations if bracket else iterations + 4):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if on_time(peak, mid, steps) else (mid, hi)
-        on_time(peak, hi, steps)       # leaves ``steps`` with the boundary's estimate
-        return hi
-    return design(boundary, core.supply)
+
+def design_for(core, travel_limit=4.5e-3, iterations=14):
+    """:func:`design` for an event core (one with a ``force_steps`` slot and an
+    estimator with a force state) by :func:`landing_boundary` on its design
+    model."""
+    return design(lambda peak, steps, bracket: landing_boundary(
+        core, peak, steps, bracket, travel_limit, iterations), core.supply)
