@@ -209,14 +209,7 @@ class LQRObserverController(EventController):
             u = float(ff.u_pre[min(k, len(ff.u_pre) - 1)])
         else:
             u = self.preset_voltage
-        steps = self.force_steps
-        if steps is None:
-            return u
-        if not steps.checked:
-            e = self.estimator.estimate
-            if e.y <= Y_CHECK:
-                steps.check(e.force)
-        return u + steps.offset
+        return u if self.force_steps is None else u + self.force_steps.offset
 
     def _reference(self, j, y_d):
         """The feedforward's reference ``j`` samples after the switch, else ``y_d``."""
@@ -295,6 +288,11 @@ class LQRObserverController(EventController):
                 self.switch_index = s.k
                 self.y_fb = y_hat
                 self.v_fb = x_hat[1]
+            elif self.force_steps is not None and not self.force_steps.checked and \
+                    y_hat <= Y_CHECK:
+                # the force estimate only here: with compiled kernels reading the
+                # Estimate builds it, a few microseconds a sample
+                self.force_steps.check(self.estimator.estimate.force)
         y_r = y_d = math.nan
         if self.phase == 'landed' and not self._holding:
             # keep the feedback on until the coil carries the seat-equilibrium
