@@ -130,7 +130,7 @@ class InnerLoop:
                 f"designed in {self.design_time:.2f} s{', compiled' if self.compiled else ''}"
                 + (', gas-force steps fed forward' if self.runner.force_steps else
                    f', no gas-force step feedforward ({self.runner.force_steps_off})'
-                   if getattr(core, 'force_feedforward', False) else ''))
+                   if self.runner.force_steps_off else ''))
 
     # -- measurements ---------------------------------------------------------
 

@@ -96,8 +96,8 @@ class ValveEventRunner:
         #: per direction, the feedforward of gas-force steps its estimator sees in
         #: flight (cores with ``force_feedforward``; designed here by simulation)
         self.force_steps = {}
-        #: why the core's estimator has no step feedforward (None: it has)
-        self.force_steps_off = 'the core has no force estimate'
+        #: why a core with a force estimate has no step feedforward (else None)
+        self.force_steps_off = None
         if getattr(core, 'force_feedforward', False):
             try:
                 gains = design_for(core)
@@ -105,7 +105,6 @@ class ValveEventRunner:
                 self.force_steps_off = f'no design on {core.model.name}: {err}'
             else:
                 self.force_steps = {OPEN: ForceSteps(gains), CLOSE: ForceSteps(gains)}
-                self.force_steps_off = None
 
     @property
     def busy(self):
