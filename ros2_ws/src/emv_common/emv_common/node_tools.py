@@ -1,8 +1,11 @@
 """What every node of the graph does the same way: declare its parameter specs
 and run as an executable."""
 
+import math
 import signal
 import sys
+import time
+from collections import Counter
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
@@ -11,7 +14,7 @@ from rclpy.executors import ExternalShutdownException
 
 from emv_common import lockstep
 
-__all__ = ['declare_specs', 'leveled_log', 'run_hardware_node', 'run_node', 'run_nodes',
+__all__ = ['declare_specs', 'emit', 'leveled_log', 'run_hardware_node', 'run_node', 'run_nodes',
            'wall_timer']
 
 
@@ -25,18 +28,43 @@ def wall_timer(node, period, callback):
     return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
-def leveled_log(node, throttle):
-    """``log(level, text)`` for a ROS-free core: 'warning' or 'error' on ``node``'s
-    logger, throttled to one line per ``throttle`` s.  One call site per level:
-    rclpy fixes a call site's severity at its first call and raises
+def emit(logger, level, text):
+    """``text`` on ``logger`` at ``level`` ('error', 'warning' or 'info').  One line
+    per level: rclpy fixes a call site's severity at its first call and raises
     ``ValueError`` if the same line logs another one later."""
+    if level == 'error':
+        logger.error(text)
+    elif level == 'warning':
+        logger.warning(text)
+    else:
+        logger.info(text)
+
+
+def leveled_log(node, throttle, sink=None, clock=time.monotonic):
+    """``log(level, text)`` for a ROS-free core: 'warning' or 'error' on ``node``'s
+    logger, one line per level per ``throttle`` s; the next line shown names
+    how many were held back.
+
+    Throttled here, not by rclpy: its logger reads the caller's frame
+    (``inspect.getframeinfo``, the source file included) before its throttle
+    decides, about 2 ms a call on this machine, 20 samples of a 10 kHz loop.
+    ``sink(level, text)`` takes the lines that pass (default: :func:`emit`
+    them now); a real-time thread hands them to another thread.  ``clock``:
+    seconds, monotonic.
+    """
     logger = node.get_logger()
+    sink = sink or (lambda level, text: emit(logger, level, text))
+    shown, held = {}, Counter()
 
     def log(level, text):
-        if level == 'error':
-            logger.error(text, throttle_duration_sec=throttle)
-        else:
-            logger.warning(text, throttle_duration_sec=throttle)
+        now = clock()
+        if now - shown.get(level, -math.inf) < throttle:
+            held[level] += 1
+            return
+        shown[level] = now
+        if held[level]:
+            text += f' ({held.pop(level)} more {level} lines held back since the last)'
+        sink(level, text)
     return log
 
 

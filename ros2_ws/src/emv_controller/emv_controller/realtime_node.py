@@ -14,6 +14,12 @@ leaves the loop:
   dropped from the topics and counted (``dropped_samples``), the loop never
   waits.  Event records (one per event) go to a publisher thread here and
   are never dropped.
+- Log lines: the loop thread never logs.  rclpy's logger reads the caller's
+  frame and source file, about 2 ms a line (20 samples at 10 kHz; a late
+  valve command's warning stalled every release for 1 ms), and a thread
+  running Python slows every GIL hand-back of the loop.  A line waits in a
+  queue and leaves with the next event record, or on the next sample
+  outside an event.
 - In: valve commands, feedforward and the emergency stop are queued by the
   executor and taken by the loop before its next sample, so the hardware
   and the controller are touched by the loop thread alone.
@@ -41,7 +47,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics
-from emv_common.node_tools import declare_specs, leveled_log, run_hardware_node
+from emv_common.node_tools import declare_specs, emit, leveled_log, run_hardware_node
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
 from emv_common.schema import EMERGENCY_STOP, EVENT_RECORD, FEEDFORWARD, MEASUREMENT, VALVE_COMMAND
@@ -94,10 +100,12 @@ class RealtimeLoopNode(Node):
         inner_p = check_specs(inner_loop.PARAMETERS,
                               {s.name: values[s.name] for s in inner_loop.PARAMETERS})
         self.params = dict(inner_p, **loop_p)
-        self._log = leveled_log(self, _LOG_THROTTLE)
+        #: (level, text) lines for the publisher thread to log (see the module docstring)
+        self._lines = deque()
+        self._log = leveled_log(self, _LOG_THROTTLE, sink=self._hand_off)
         self.loop = InnerLoop(inner_p, self._log)
         link = Link.from_environment() if loop_p['hardware'] == 'driver' else None
-        self.hardware = make(hw_p, self.get_logger().error, link)
+        self.hardware = make(hw_p, lambda text: self._hand_off('error', text), link)
         self.simulated = hasattr(self.hardware, 'truth')
         self.deadlines = Deadlines(inner_p['sample_time'], spin=loop_p['spin_time'])
         self.stats = LoopStats(self.deadlines)
@@ -183,10 +191,21 @@ class RealtimeLoopNode(Node):
             self.hardware_rejected += 1
             self._log('error', f'the hardware refused command {m[MEASUREMENT.i_n]:.0f}: {err}')
 
+    def _hand_off(self, level, text):
+        self._lines.append((level, text))
+
+    def _take_lines(self):
+        lines = []
+        while self._lines:
+            lines.append(self._lines.popleft())
+        return lines
+
     def _publish(self, m, out):
         (u_l, u_u), record = out
         if record is not None:    # counted here: the loop thread owns the inner loop
-            self._records.put((record, self.loop.finished(record)))
+            self._records.put((record, self.loop.finished(record), self._take_lines()))
+        elif self._lines and not self.loop.runner.busy:
+            self._records.put((None, None, self._take_lines()))
         if self.samples is None:
             return
         hw = self.hardware
@@ -223,10 +242,14 @@ class RealtimeLoopNode(Node):
 
     def _publish_loop(self):
         self._realtime('record publisher', self._helper_priority)
+        logger = self.get_logger()
         while (item := self._records.get()) is not None:     # None: the loop has ended
-            rec, line = item
-            self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
-            self.get_logger().info(line)
+            rec, line, lines = item
+            if rec is not None:
+                self._rec_pub.publish(wire.pack(EVENT_RECORD, rec.header(), rec.rows))
+                emit(logger, 'info', line)
+            for level, text in lines:
+                emit(logger, level, text)
         self._stopped_publishing.set()
 
     # -- executor callbacks: queued for the loop ----------------------------------
@@ -277,6 +300,7 @@ class RealtimeLoopNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
         errors = self.hardware.close()
+        self._records.put((None, None, self._take_lines()))
         self._records.put(None)
         self._stopped_publishing.wait(timeout=5.0)
         if self.samples is not None:     # end of the pipe: the publisher drains and exits

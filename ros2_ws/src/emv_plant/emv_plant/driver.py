@@ -200,6 +200,8 @@ class Driver:
         y, i_l, i_u = x['position'], x['current_l'], x['current_u']
         self.supply = x.get('supply', self.p['supply_voltage'])
         self.safety.check(now, i_l, i_u, self.supply)
+        if self.safety.safe or self.held_n < 0 or 'supply' in x:
+            self._output()    # off at once after a trip; the duty follows a measured supply
         source = self.p['flux_source']
         if source == 'reconstructed':
             m = self.model
@@ -209,7 +211,6 @@ class Driver:
             phi_l, phi_u = x['flux_l'], x['flux_u']
         else:
             phi_l = phi_u = math.nan
-        self._output()
         self.n = n + 1
         return MEASUREMENT.row(n=float(n), t=now - self._t0, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l,
                                phi_u=phi_u)

@@ -15,7 +15,7 @@ switch-off).  The same two back ends drive the optional heartbeat line.
 
 import os
 
-from emv_plant.sysfs import export, under, write_attr
+from emv_plant.sysfs import Attribute, export, under, write_attr
 
 __all__ = ['BACKENDS', 'GpiodLine', 'SysfsGpioLine', 'line_off', 'make_line']
 
@@ -32,16 +32,26 @@ class SysfsGpioLine:
         export(f'{base}/export', line, f'{self.path}/direction', timeout=export_timeout,
                write=write)
         write(f'{self.path}/direction', 'low')   # output, inactive, in one write
+        # kept open (emv_plant.sysfs), unless a test records: a direction flip at a
+        # release cost 30-45 us of a 100 us sample opening and closing it
+        self._value = Attribute(f'{self.path}/value', writable=True) \
+            if write is write_attr else None
         self.active = False
 
     def set(self, active):
         """Drive the line active (1) or inactive (0)."""
-        self._write(f'{self.path}/value', int(bool(active)))
+        if self._value is None:
+            self._write(f'{self.path}/value', int(bool(active)))
+        else:
+            self._value.write(int(bool(active)))
         self.active = bool(active)
 
     def release(self):
-        """Leave the line inactive."""
+        """Leave the line inactive (and close its file)."""
         self.set(False)
+        if self._value is not None:
+            self._value.close()
+            self._value = None
 
 
 class GpiodLine:
