@@ -1,5 +1,7 @@
 """controller_node with plant_node in one process: alternating valve events."""
 
+import time
+
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -15,6 +17,7 @@ from emv_common.wire import EMV_QOS
 from emv_controller.controller_node import ControllerNode
 from emv_controller.inner_loop import InnerLoop, PARAMETERS, Rejected
 from emv_plant.plant_node import PlantNode
+from test_driver_node import spin_for
 from test_plant_node import spin_until
 
 
@@ -124,6 +127,26 @@ def test_lost_measurements_abort_the_event_and_make_the_coils_safe(ros_context):
     assert lis.records[0][0][6] == 0.0                        # recorded as a miss
     assert cmds[-1] == (5.0, 0.0, 0.0)                        # seat unknown: both coils off
     assert not ctrl.runner.busy
+
+
+def test_a_measurement_this_node_was_slow_to_answer_is_not_a_lost_plant(ros_context):
+    """The watchdog counts from the last command sent: a stall of the
+    controller's own process (longer than the timeout) aborts nothing."""
+    ctrl, lis, cmds, meas, ex = fake_plant(ros_context, measurement_timeout=0.2)
+    lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, -1.0, 0.0)))
+    spin_until(ex, lambda: ctrl.loop.pending is not None)
+    step = ctrl.loop.step
+
+    def slow(m):
+        if m[0] == 2.0:
+            time.sleep(0.3)
+        return step(m)
+    ctrl.loop.step = slow
+    for n in range(4):
+        meas.publish(wire.pack(MEASUREMENT, (float(n), n * 1e-4, 4e-3 - n * 1e-5, 0.0, 0.0, 0.0, 0.0)))
+        spin_until(ex, lambda: len(cmds) > n)
+        spin_for(ex, 0.12)     # the watchdog's checks run (every 0.1 s) before the next
+    assert ctrl.runner.busy and not lis.records and not ctrl._timed_out
 
 
 def test_bad_measurements_are_rejected_per_cause_and_not_answered(ros_context):

@@ -111,6 +111,10 @@ class ControllerNode(Node):
         self._cmd_pub.publish(self._last_cmd)
         if record is not None:
             self._publish_record(record)
+        # a lock-step plant answers only this command: its silence counts from here,
+        # not from a measurement this node itself was slow to answer (under load a
+        # 0.5 s stall of this process once aborted a landed event)
+        self._last_seen = time.monotonic()
 
     def _resync(self, m):
         record = self.loop.resync(m[MEASUREMENT.i_y])

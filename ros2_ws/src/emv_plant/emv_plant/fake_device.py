@@ -12,6 +12,18 @@ knows), one line per change of a channel's ``enable`` as it saw it (with
 the real-time instant, ns, taken after it read the file: the write came
 before it), and a JSON summary at exit (SIGINT / SIGTERM).
 
+It runs like a rig whose PWM and ADC share one clock: it wakes at every
+boundary of its integration step (``--step``; the PWM period, 50 us, for a
+10 kHz loop), integrates the step just ended under the voltages latched at
+its start, latches the duties and directions the files hold now (a PWM takes
+a new duty at the start of its period: a command acts 0 to one step after
+it is written) and writes the ADC of the state at the boundary (a
+conversion triggered by the PWM period: a reading is 0 to one step old).  It
+rereads only the files the driver changed (inotify on the tree's folders).
+Before this it polled: a measurement up to a poll old and a command acting
+up to a poll late, 130 us each at 10 kHz, a delay the designs do not hold
+(docs/realtime.md).
+
 The armature rests on its initial seat until the PWM channel of that seat's
 coil is first enabled; the simulation then starts with that coil in the
 steady state of the voltage first applied to it (as if it had been holding for a long
@@ -32,6 +44,8 @@ import os
 import signal
 import sys
 import time
+
+from inotify_simple import INotify, flags
 
 from emv_plant.calibration import load_calibration
 from emv_plant.driver import PARAMETERS
@@ -127,24 +141,50 @@ class FakeDevice:
         self._raw = {}
         self._enabled = (False, False)
         self._open = {}         # path -> Attribute
+        # the files the driver wrote since the last iteration: inotify on the tree's
+        # folders, so an iteration reads only what changed (the PWM, direction and
+        # export files it read every time cost 40 us of a 100 us sample)
+        self._notify = INotify(nonblocking=True)
+        self._folders = {}      # watch descriptor -> folder
+        self._text = {}         # path -> its first line, as last read
+        for folder in (self.chip, self.gpio):
+            self._watch(folder)
+        self._u = (0.0, 0.0)    # the coil voltages latched at the last step boundary
+        self._last_state = None
         # the compiled kernel loads (or compiles) now, not in the first sample
         Simulator(self.model, step, initial_state, compiled=True)
         seat = 1 if initial_state == 'closed' else -1
         self.write_adc(self.model.seated_state(seat, 0.0))
         _put(f'{root}/{READY}', str(os.getpid()))
 
+    def _watch(self, folder):
+        if os.path.isdir(folder) and folder not in self._folders.values():
+            self._folders[self._notify.add_watch(folder, flags.MODIFY | flags.MOVED_TO)] = folder
+
+    def _take_changes(self):
+        """Forget what the files changed since the last call held: the next
+        :meth:`_read` of them reads them again."""
+        for event in self._notify.read(timeout=0):
+            folder = self._folders.get(event.wd)
+            if folder is not None:
+                self._text.pop(f'{folder}/{event.name}', None)
+
     def _exports(self):
         for export, template, files in ((f'{self.chip}/export', f'{self.chip}/pwm{{}}',
                                          _PWM_FILES),
                                         (f'{self.gpio}/export', f'{self.gpio}/gpio{{}}',
                                          _GPIO_FILES)):
+            if export in self._text:
+                continue        # unchanged since it was last cleared
             attr = self._file(export, writable=True)
             text = attr.read() if attr else ''
             if text:
                 folder = template.format(int(text))
                 if not os.path.isdir(folder):
                     _files(folder, files)
+                    self._watch(folder)
                 attr.clear()
+            self._text[export] = ''
 
     def _file(self, path, writable=False):
         """The file at ``path`` kept open (None while it does not exist): its
@@ -158,10 +198,13 @@ class FakeDevice:
         return attr
 
     def _read(self, path):
-        attr = self._file(path)
-        if attr is None:
-            raise FileNotFoundError(path)
-        return attr.read()
+        text = self._text.get(path)
+        if text is None:
+            attr = self._file(path)
+            if attr is None:
+                raise FileNotFoundError(path)
+            text = self._text[path] = attr.read()
+        return text
 
     def voltages(self):
         """``(u_l, u_u, enabled_l, enabled_u)``: coil voltages the PWM (and
@@ -179,13 +222,18 @@ class FakeDevice:
                 continue
             negative = False
             if self.lines is not None:
-                value = self._file(f'{self.gpio}/gpio{self.lines[k]}/value')
-                negative = value is not None and value.read() == '1'
+                try:
+                    negative = self._read(f'{self.gpio}/gpio{self.lines[k]}/value') == '1'
+                except FileNotFoundError:
+                    pass
             out.append(-duty * self.supply if negative else duty * self.supply)
         return out[0], out[1], enabled[0], enabled[1]
 
     def write_adc(self, state):
         """Write the raw ADC files of what the sensors read of model ``state``."""
+        if state == self._last_state:
+            return              # (a held seat: the same values)
+        self._last_state = list(state)
         m = self.model
         i_l, i_u = m.currents(state)
         phi_l, phi_u = m.fluxes(state)
@@ -200,15 +248,19 @@ class FakeDevice:
                 self._raw[name] = raw
 
     def poll(self, now):
-        """One iteration at ``now`` (s, monotonic): exports, PWM, integrate, ADC."""
+        """One iteration at ``now`` (s, monotonic), just after a step boundary:
+        the steps due are integrated with the voltages latched at the last
+        boundary, what the files apply now is latched for the next step (a PWM
+        takes a new duty at the start of its period), and the ADC shows the
+        state at this boundary (a conversion triggered by the PWM period)."""
         self.iterations += 1
         if self._last_poll is not None:
             self.poll_period.add(now - self._last_poll)
         self._last_poll = self._now = now
+        self._take_changes()
         self._exports()
         u_l, u_u, on_l, on_u = self.voltages()
         self._report_enables((on_l, on_u))
-        u = (u_l, u_u)
         if self.sim is None:
             seat = 1 if self.initial_state == 'closed' else -1
             if not (on_u if seat > 0 else on_l):
@@ -216,6 +268,7 @@ class FakeDevice:
             self.sim = Simulator(self.model, self.step, self.initial_state, compiled=True)
             self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
             self.t0 = self._started_at = now
+            self._u = (u_l, u_u)
         due = int((now - self.t0) / self.step)
         behind = due - self.sim.n
         self.most_behind = max(self.most_behind, behind)
@@ -223,11 +276,16 @@ class FakeDevice:
             self.lost_samples += behind - _MAX_CATCH_UP
             self.t0 += (behind - _MAX_CATCH_UP) * self.step
         for _ in range(min(behind, _MAX_CATCH_UP)):
-            for c in self.sim.step(*u):
+            for c in self.sim.step(*self._u):
                 self.contacts.append(c)
                 print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
                       f't = {c.t:.6f} s, v = {c.v:+.4f} m/s', flush=True)
+        self._u = (u_l, u_u)
         self.write_adc(self.sim.state)
+
+    def next_boundary(self):
+        """Monotonic instant (s) of the next step boundary, or None before the start."""
+        return None if self.sim is None else self.t0 + (self.sim.n + 1) * self.step
 
     def _report_enables(self, enabled):
         if enabled != self._enabled:
@@ -270,8 +328,8 @@ def main(argv=None):
     ap.add_argument('--direction-lines', type=int, nargs=2, default=None,
                     help='sysfs GPIO lines of the lower / upper coil (H-bridge)')
     ap.add_argument('--poll', type=float, default=3.0e-4,
-                    help='s slept between iterations (default 0.3 ms; a 10 kHz loop wants '
-                    'half its period)')
+                    help='s slept between iterations until the armature is released; '
+                    'then the device wakes at every step boundary')
     ap.add_argument('--summary', help='also write the JSON summary to this file')
     ap.add_argument('--priority', type=int, default=0,
                     help='SCHED_FIFO priority (0: leave it): the physics, which on a rig '
@@ -298,7 +356,8 @@ def main(argv=None):
     precise_sleep()    # a pause as asked, not 50 us more
     while not stop:
         dev.poll(time.monotonic())
-        time.sleep(pause)
+        wake = dev.next_boundary()
+        time.sleep(pause if wake is None else max(wake - time.monotonic(), 0.0))
     summary = json.dumps(dev.summary())
     print('fake_device summary: ' + summary, flush=True)
     if a.summary:

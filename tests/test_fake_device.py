@@ -1,0 +1,72 @@
+"""fake_device's timing: a rig whose PWM and ADC share one clock.
+
+A command acts from the step boundary after it is written (a PWM takes a new
+duty at the start of its period) and the ADC shows the state at the last
+boundary, so lock-step's zero-delay sampling holds to within one step; a
+polled device that integrated the steps due with the voltages read at the
+poll applied a command up to a poll early or late (docs/realtime.md).
+"""
+
+import os
+
+import pytest
+
+from emv_plant.calibration import load_calibration
+from emv_plant.fake_device import FakeDevice
+from emv_plant.models import make_model
+from emv_plant.simulator import Simulator
+from emv_plant.sysfs import Attribute, write_attr
+from test_driver_node import CAL
+
+STEP = 1.0e-4
+PERIOD = 50000    # ns
+
+
+@pytest.fixture
+def device(tmp_path):
+    root = str(tmp_path)
+    dev = FakeDevice(root, load_calibration(CAL), 'hoffmann2003', step=STEP)
+    for ch in (1, 0):               # exported one at a time, as the driver does
+        write_attr(f'{dev.chip}/export', ch)
+        dev.poll(-1.0)
+    for ch in (0, 1):
+        write_attr(f'{dev.pwm[ch]}/period', PERIOD)
+    return dev
+
+
+def _command(dev, duty_l, duty_u):
+    for path, duty in zip(dev.pwm, (duty_l, duty_u)):
+        write_attr(f'{path}/duty_cycle', round(duty * PERIOD))
+        write_attr(f'{path}/enable', int(duty > 0.0))
+
+
+def test_a_command_acts_from_the_next_step_boundary(device):
+    dev, supply = device, device.supply
+    _command(dev, 0.0, 0.5)        # the upper coil holds: the simulation starts
+    dev.poll(0.0)
+    ref = Simulator(make_model('hoffmann2003'), STEP, 'closed', compiled=True)
+    ref.state = dev.model.seated_state(1, 0.5 * supply)
+    assert dev.sim.state == ref.state
+    _command(dev, 0.3, 0.0)        # written inside step 0: acts from step 1
+    dev.poll(1.0 * STEP + 1e-9)
+    ref.step(0.0, 0.5 * supply)
+    assert dev.sim.state == ref.state
+    dev.poll(2.0 * STEP + 1e-9)
+    ref.step(0.3 * supply, 0.0)
+    assert dev.sim.state == ref.state and dev.sim.n == 2
+    assert dev.next_boundary() == pytest.approx(3.0 * STEP)
+
+
+def test_an_iteration_rereads_only_what_the_driver_wrote(device, monkeypatch):
+    dev = device
+    _command(dev, 0.0, 0.5)
+    dev.poll(0.0)
+    read = []
+    original = Attribute.read
+    monkeypatch.setattr(Attribute, 'read', lambda self: read.append(self.path) or original(self))
+    dev.poll(STEP + 1e-9)
+    assert read == []
+    write_attr(f'{dev.pwm[1]}/duty_cycle', round(0.25 * PERIOD))
+    dev.poll(2.0 * STEP + 1e-9)
+    assert read == [f'{dev.pwm[1]}/duty_cycle']
+    assert dev.voltages()[1] == pytest.approx(0.25 * dev.supply)
