@@ -17,10 +17,12 @@ from emv_common.schema import (CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, MEASURE
 
 SCRIPT = Path(__file__).resolve().parents[1] / 'scripts' / 'run_testbench.sh'
 # every message on these topics is part of the run's result
-EXACT = (VOLTAGE_COMMAND.topic, EVENT_RECORD.topic, FEEDFORWARD.topic, VALVE_COMMAND.topic,
-         CYCLE_METRICS.topic, PLANT_CONTACT.topic)
-# the plant re-publishes its current sample while it waits (discovery): compared per sample n
-PER_SAMPLE = (MEASUREMENT.topic, PLANT_TRUTH.topic)
+EXACT = (EVENT_RECORD.topic, FEEDFORWARD.topic, VALVE_COMMAND.topic, CYCLE_METRICS.topic,
+         PLANT_CONTACT.topic)
+# the plant re-publishes its current sample while it waits (discovery, or a command lost
+# under load) and the controller answers a repeat with its last command again: compared
+# per sample n, a repeat equal to the first
+PER_SAMPLE = (MEASUREMENT.topic, PLANT_TRUTH.topic, VOLTAGE_COMMAND.topic)
 
 
 def _bits(values):
