@@ -268,7 +268,6 @@ class FakeDevice:
             self.sim = Simulator(self.model, self.step, self.initial_state, compiled=True)
             self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
             self.t0 = self._started_at = now
-            self._u = (u_l, u_u)
         due = int((now - self.t0) / self.step)
         behind = due - self.sim.n
         self.most_behind = max(self.most_behind, behind)
