@@ -66,9 +66,10 @@ def test_follows_a_moving_boundary_and_never_leaves_the_supply():
         late += r.kind != 'on_time'
         loop.update(loop.level, r)
     assert late <= 2 * 9 + 4          # at most two per step of the boundary
-    for _ in range(10):                   # a boundary beyond the supply: held there
+    for _ in range(60):                   # a boundary beyond the supply: held there,
         loop.update(loop.level, fractured(120.0)(loop.level))
-        assert loop.level == 100.0
+        assert loop.level == 100.0        # and the state stays within it
+        assert loop.u_star <= 100.0 and loop._step <= 100.0 and loop.p <= 100.0 ** 2
 
 
 def test_under_noise_the_correction_averages():

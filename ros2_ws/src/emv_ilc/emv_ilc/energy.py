@@ -40,6 +40,8 @@ _JUMP_SIGMAS = 3.0
 _JUMP_DOWN = 0.8
 # the next late event's first step, in boundary moves of the last run of them
 _JUMP_MARGIN = 1.3
+# the factor by which the step grows while the outcomes stay late or short
+_JUMP_GROWTH = 2.0
 
 #: the design model's boundary ``u_star`` (V), ``c`` (m^2/s^2 per V), the
 #: event-to-event standard deviation of ``v_c^2`` near the boundary under the
@@ -162,9 +164,9 @@ class EnergyLoop:
             else:
                 if self._step is None:
                     self._short_from, self._step = self.u_star, self.jump
-                else:
-                    self._step *= 2.0
-                nxt = level + self._step
+                else:       # (within the supply: a plant short at it stays finite)
+                    self._step = min(self._step * _JUMP_GROWTH, self.supply)
+                nxt = min(level + self._step, self.supply)
             self.u_star = nxt - self.margin
             self.p = (nxt - level) ** 2 + self.r
             return {'reason': result.kind, 'level': self.level}
