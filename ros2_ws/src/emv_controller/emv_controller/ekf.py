@@ -224,6 +224,10 @@ class ExtendedKalman:
         self._est = None
         return self._xe.tolist()
 
+    def predicted_state(self):
+        """The state after the last :meth:`predict` (``state_names`` order, a list)."""
+        return self._x.tolist() if self._kernels is not None else list(self._x)
+
     def predict(self, u_l, u_u):
         """Propagate over one sample with ``u_l``, ``u_u`` (V) held."""
         if self._kernels is not None:

@@ -78,23 +78,30 @@ class InnerLoop:
     it in :attr:`rejected`.
     """
 
-    def __init__(self, p, log):
+    def __init__(self, p, log, command_delay=0):
         model = make_model(p['model'])
         supply = p['supply_voltage'] or model.default_supply
         self.params = dict(p, supply_voltage=supply)
         self.log = log
         t0 = time.monotonic()
-        self.compiled = p['compiled'] and getattr(find_core(p['controller']), 'has_kernels', False)
+        cls = find_core(p['controller'])
+        self.compiled = p['compiled'] and getattr(cls, 'has_kernels', False)
+        # the hardware's command delay, where the core predicts over it (else it
+        # runs as in lock-step; posflux holds soft landings under a sample of it)
+        takes = getattr(cls, 'takes_command_delay', False) and p['estimator'] != OWN_OBSERVER
+        self.command_delay = command_delay if takes else 0
+        options = {'command_delay': self.command_delay} if self.command_delay else {}
         try:
             core = make_controller(p['controller'], model, p['sample_time'], supply,
-                                   p['estimator'], **({'compiled': True} if self.compiled else {}))
+                                   p['estimator'],
+                                   **dict(options, **({'compiled': True} if self.compiled else {})))
         except ValueError as err:
             if not self.compiled:
                 raise
             log('warning', f'no compiled kernels here ({err}): the pure-Python reference runs')
             self.compiled = False
             core = make_controller(p['controller'], model, p['sample_time'], supply,
-                                   p['estimator'])
+                                   p['estimator'], **options)
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
                                        p['max_event_samples'], p['post_landing_samples'])
         self.design_time = time.monotonic() - t0

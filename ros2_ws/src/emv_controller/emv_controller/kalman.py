@@ -182,6 +182,11 @@ class LinearKalman:
         """:meth:`correct`, returning the state (``state_names`` order, a list)."""
         return list(self.correct(sample).state)
 
+    def predicted_state(self):
+        """The state after the last :meth:`predict` (the model's first four states)."""
+        x = self._x
+        return [x[0] + self._y0, x[1], x[2] + self._c0, x[3]]
+
     def predict(self, u_l, u_u):
         """x = A x + B (u_l - u0, u_u)."""
         a, b, x = self._ad, self._bd, self._x

@@ -118,16 +118,25 @@ class LQRObserverController(EventController):
     compiled : bool
         Run the ``ekf`` estimator as numba kernels (ExtendedKalman's
         ``compiled``); the control logic stays Python.  Only with ``ekf``.
+    command_delay : int
+        Samples (0 or 1) after which the hardware applies a command: 1 where a
+        PWM takes a new duty only at its next period, so the command chosen
+        from sample k acts over [k+1, k+2].  The estimator is then driven by
+        the voltage actually applied and the feedback acts on its prediction
+        for the sample the command starts in (a one-sample predictor, as
+        for computation delay in digital control; the designs lose their
+        soft landing at one sample of each delay, docs/realtime.md).  Only
+        with an estimator.
     """
 
     name = 'lqr'
-    takes_estimator = has_kernels = True
+    takes_estimator = has_kernels = takes_command_delay = True
     reference = 'Hoffmann, Peterson, Stefanopoulou, IEEE TCST 11(2), 2003, Sec. IV-V'
 
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
                  observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5,
                  turn_switch=True, estimator='luenberger', estimator_options=None,
-                 compiled=False):
+                 compiled=False, command_delay=0):
         super().__init__(model, sample_time, supply_voltage)
         estimator_options = dict(LANDING_ESTIMATOR if estimator_options is None
                                  else estimator_options)
@@ -141,6 +150,12 @@ class LQRObserverController(EventController):
             estimator_options['compiled'] = True
         self.estimator = None if estimator == 'luenberger' else make_estimator(
             estimator, model, sample_time, **estimator_options)
+        if command_delay not in (0, 1):
+            raise ValueError(f'command_delay must be 0 or 1 samples, got {command_delay!r}')
+        if command_delay and self.estimator is None:
+            raise ValueError("command_delay=1 needs an estimator (ekf, kalman): the paper's "
+                             "observer takes the measured position as an input every sample")
+        self.command_delay = int(command_delay)
         lin = linearise_at_contact(model)
         self.lin = lin
         # hot-path floats: each attribute chain costs ~0.1 us of the 10 us budget
@@ -194,7 +209,8 @@ class LQRObserverController(EventController):
         self._touched = False
         self._holding = False
         self._planned_landing = 0
-        self._last_u = (0.0, 0.0)
+        # (held as between events: the upper coil at its hold voltage)
+        self._last_u = (0.0, self.u_hold) if self.command_delay else (0.0, 0.0)
         self._ramp_from = None      # the hover pull-in's first voltage
         if self.force_steps is not None:
             self.force_steps.begin()
@@ -255,6 +271,16 @@ class LQRObserverController(EventController):
         self._cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
         return [self._cz[i] + dd[i][1] * y_dev for i in range(3)]
 
+    def _ahead(self, x_hat):
+        """The state the next command starts from: with a command delay the
+        estimator is propagated here, under the voltage the hardware applies
+        until then (the last command), and its prediction returned."""
+        if not self.command_delay:
+            return x_hat
+        self.estimator.predict(*self._last_u)
+        e = self.estimator.predicted_state()
+        return [e[0] - self._y0, e[1], e[2] - self._c0]
+
     def _feedback(self, y_r, x_hat, s):
         """LQR voltage deviation for the reference ``y_r`` (m)."""
         r = self.N * (y_r - self._y0)
@@ -269,7 +295,8 @@ class LQRObserverController(EventController):
         """Feed the applied voltages to the observer; the estimate after them."""
         u_dev = u_l - self.u_eq
         if self.estimator is not None:
-            self.estimator.predict(u_l, u_u)
+            if not self.command_delay:     # (else propagated in _ahead)
+                self.estimator.predict(u_l, u_u)
             return x_hat
         z, dd, y_dev = self._z, self._dd, s.y - self._y0
         x_hat = [self._cz[i] + dd[i][0] * u_dev + dd[i][1] * y_dev for i in range(3)]
@@ -280,6 +307,8 @@ class LQRObserverController(EventController):
     def update(self, s):
         """One sample: estimate, switch logic, voltages ``(u_l, u_u)``."""
         x_hat = self._observe(s)
+        x_next = self._ahead(x_hat)
+        delay = self.command_delay
         if self.phase in ('release', 'preset'):
             self.phase = 'preset'
             y_hat = x_hat[0] + self._y0
@@ -305,8 +334,8 @@ class LQRObserverController(EventController):
         elif self.phase == 'feedback':
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            y_r = self._reference(j, y_d)
-            u_l = self.clip(self.u_eq + self._feedback(y_r, x_hat, s))
+            y_r = self._reference(j + delay, self.y_desired(j + delay) if delay else y_d)
+            u_l = self.clip(self.u_eq + self._feedback(y_r, x_next, s))
         elif self.phase == 'landed' and not self._holding and self.estimator is not None:
             # on the seat by the estimator (or microns short of it), the flux still
             # short of holding it: the full supply raises it fastest (a touch at the
@@ -316,11 +345,11 @@ class LQRObserverController(EventController):
             # landed by the plan only (a noisy estimate): press on past the seat
             j = s.k - self.switch_index
             y_d = self.y_desired(j)
-            u_l = self.clip(self.u_eq + self._feedback(-self._y_seat - self.beyond, x_hat, s))
+            u_l = self.clip(self.u_eq + self._feedback(-self._y_seat - self.beyond, x_next, s))
         elif self.phase == 'landed':
             u_l = self.u_hold
         else:
-            u_l = self.clip(self._preset(s.k))
+            u_l = self.clip(self._preset(s.k + delay))
         u_u = self.release_voltage(s)
         x_hat = self._advance(x_hat, u_l, u_u, s)
         y_hat = x_hat[0] + self._y0

@@ -41,6 +41,10 @@ PARAMETERS = (
     Spec('pwm_polarity', 'normal', ' | '.join(POLARITIES), one_of(*POLARITIES),
          'PWM output polarity'),
     Spec('max_duty', 1.0, '[0, 1]', finite(0.0, 1.0), 'duty cycles are clipped to this'),
+    Spec('command_delay', 0, '0 | 1', one_of(0, 1),
+         'samples after which a command acts: 1 where it is written after the read and '
+         'update of its sample and the PWM takes it at its next period; lqr with an '
+         "estimator then predicts over it (docs/realtime.md)"),
     Spec('direction', 'none', ' | '.join(BACKENDS), one_of(*BACKENDS),
          'H-bridge direction lines: none (negative commands give 0 V), sysfs GPIO, gpiod'),
     Spec('direction_line_l', 0, 'integer >= 0', _int_in(0, 1 << 16),
