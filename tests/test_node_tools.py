@@ -50,6 +50,17 @@ def test_a_held_back_line_reaches_no_logger_and_is_counted_in_the_next():
     assert node.lines[-1] == ('warning', 'e')
 
 
+def test_each_kind_of_line_has_a_throttle_of_its_own():
+    node, now = _Node(), [0.0]
+    log = leveled_log(node, 1.0, clock=lambda: now[0])
+    for cause in ('non_finite', 'stale', 'non_finite', 'stale', 'future'):
+        log('warning', cause, cause)
+    assert node.lines == [('warning', 'non_finite'), ('warning', 'stale'), ('warning', 'future')]
+    now[0] = 1.0
+    log('warning', 'stale', 'stale')
+    assert node.lines[-1] == ('warning', 'stale (1 more warning lines held back since the last)')
+
+
 def test_a_sink_takes_the_lines_instead_of_the_logger():
     node, taken = _Node(), []
     log = leveled_log(node, 1.0, sink=lambda level, text: taken.append((level, text)))

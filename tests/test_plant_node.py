@@ -5,6 +5,7 @@ import time
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.rcutils_logger import RcutilsLogger
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
@@ -101,7 +102,9 @@ def test_lockstep_free_flight_matches_the_in_process_model(ros_context):
     assert [b - a for a, b in zip(stamps, stamps[1:])] == pytest.approx([1e-4] * 45)
 
 
-def test_bad_commands_are_rejected_counted_and_never_integrated(ros_context):
+def test_bad_commands_are_rejected_counted_and_never_integrated(ros_context, monkeypatch):
+    lines = []
+    monkeypatch.setattr(RcutilsLogger, 'warning', lambda self, text, **kw: lines.append(text))
     plant, client, ex = make_graph(ros_context, None, model='peterson2006')
     spin_until(ex, lambda: client.log[MEASUREMENT.topic])
     bad = [([0.0, math.nan, 0.0], None), ([0.0, 1.0], None), ([0.0, 1.0, math.inf], None),
@@ -112,6 +115,9 @@ def test_bad_commands_are_rejected_counted_and_never_integrated(ros_context):
     assert plant.plant.sim.n == 0
     assert dict(plant.plant.rejected) == {'non_finite': 2, 'field_count': 1, 'future': 1,
                                           'bad_index': 1, 'label': 1}
+    # each cause is logged (one cause's throttle holds back no other's)
+    for cause in plant.plant.rejected:
+        assert any(f'({cause}, ' in text for text in lines), (cause, lines)
     client.send([0.0, 10.0, 0.0])
     spin_until(ex, lambda: plant.plant.sim.n == 1)
     client.send([0.0, 10.0, 0.0])         # delivered twice: a duplicate, not a fault

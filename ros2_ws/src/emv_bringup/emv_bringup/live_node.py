@@ -18,7 +18,7 @@ from std_msgs.msg import Float64MultiArray
 
 from emv_bringup.live_view import LiveView
 from emv_common.diagnostics import attach_diagnostics
-from emv_common.node_tools import declare_specs, run_node
+from emv_common.node_tools import declare_specs, leveled_log, run_node
 from emv_common.parameters import ParameterError, Spec, check_specs, finite
 from emv_common.schema import CYCLE_METRICS, EVENT_RECORD, FEEDFORWARD, FieldError
 from emv_common.wire import EMV_QOS
@@ -43,6 +43,8 @@ class LiveNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__('live_view', **node_kwargs)
+        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         try:
             self.view = LiveView(p['host'], p['port'], p['stride'])
@@ -82,8 +84,8 @@ class LiveNode(Node):
             args = unpack(msg)
         except FieldError as err:
             self.rejected += 1
-            self.get_logger().warning(f'rejected ({err.cause}, {self.rejected} so far): {err}',
-                                      throttle_duration_sec=1.0)
+            self._warn('warning', f'rejected ({err.cause}, {self.rejected} so far): {err}',
+                       err.cause)
             return
         if args is not None:
             take(*args)

@@ -45,7 +45,7 @@ from rclpy.task import Future
 from emv_bringup.bag import Bag, BagError, qos_from_profile, subscription_policy
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import waiting_taker
-from emv_common.node_tools import declare_specs, wall_timer
+from emv_common.node_tools import declare_specs, leveled_log, wall_timer
 from emv_common.parameters import ParameterError, Spec, check_specs, finite, one_of
 from emv_common.readiness import announce_ready
 from emv_common.schema import CLOCK
@@ -129,6 +129,9 @@ class RecorderNode(Node):
 
     def __init__(self, stop_event=None, **node_kwargs):
         super().__init__('recorder', **node_kwargs)
+        # losses of one topic at most once a second (rclpy's throttle costs 2 ms a call,
+        # and losses come when the recorder is already behind)
+        self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         excl = p['topics_exclude']
         p['topics_exclude'] = [excl] if isinstance(excl, str) else list(excl or ())
@@ -255,8 +258,7 @@ class RecorderNode(Node):
 
     def _on_lost(self, topic, info):
         self.lost[topic] += info.total_count_change
-        self.get_logger().warning(f'{topic}: {self.lost[topic]} messages lost so far',
-                                  throttle_duration_sec=1.0)
+        self._warn('warning', f'{topic}: {self.lost[topic]} messages lost so far', topic)
 
     def _callback(self, topic, conn, cls):
         # the hot path: one writer call per message, every name bound in advance

@@ -41,9 +41,10 @@ def emit(logger, level, text):
 
 
 def leveled_log(node, throttle, sink=None, clock=time.monotonic):
-    """``log(level, text)`` for a ROS-free core: 'warning' or 'error' on ``node``'s
-    logger, one line per level per ``throttle`` s; the next line shown names
-    how many were held back.
+    """``log(level, text, key=None)`` for a ROS-free core or a node's rejection
+    path: 'warning' or 'error' on ``node``'s logger, one line per level and
+    ``key`` (a kind of line, such as a rejection's cause) per ``throttle`` s;
+    the next line shown of that kind names how many were held back.
 
     Throttled here, not by rclpy: its logger reads the caller's frame
     (``inspect.getframeinfo``, the source file included) before its throttle
@@ -56,14 +57,14 @@ def leveled_log(node, throttle, sink=None, clock=time.monotonic):
     sink = sink or (lambda level, text: emit(logger, level, text))
     shown, held = {}, Counter()
 
-    def log(level, text):
-        now = clock()
-        if now - shown.get(level, -math.inf) < throttle:
-            held[level] += 1
+    def log(level, text, key=None):
+        now, kind = clock(), (level, key)
+        if now - shown.get(kind, -math.inf) < throttle:
+            held[kind] += 1
             return
-        shown[level] = now
-        if held[level]:
-            text += f' ({held.pop(level)} more {level} lines held back since the last)'
+        shown[kind] = now
+        if held[kind]:
+            text += f' ({held.pop(kind)} more {level} lines held back since the last)'
         sink(level, text)
     return log
 

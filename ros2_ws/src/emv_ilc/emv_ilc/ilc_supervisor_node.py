@@ -27,7 +27,7 @@ from std_msgs.msg import Float64MultiArray
 
 from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics, node_of
-from emv_common.node_tools import declare_specs, run_node, wall_timer
+from emv_common.node_tools import declare_specs, leveled_log, run_node, wall_timer
 from emv_common.parameters import Spec, check_specs, finite, one_of
 from emv_common.readiness import AGREED, MATCHED, ReadyWatch, announce_ready, disagreement
 from emv_common.schema import (CLOCK, CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
@@ -141,6 +141,8 @@ class SupervisorNode(Node):
 
     def __init__(self, learners=None, **node_kwargs):
         super().__init__('ilc_supervisor', **node_kwargs)
+        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         self.params = p
         supply = p['supply_voltage'] or MODELS[p['model']].default_supply
@@ -228,8 +230,7 @@ class SupervisorNode(Node):
 
     def _reject(self, cause, text):
         self.rejected[cause] += 1
-        self.get_logger().warning(f'rejected ({cause}, {self.rejected[cause]} so far): {text}',
-                                  throttle_duration_sec=1.0)
+        self._warn('warning', f'rejected ({cause}, {self.rejected[cause]} so far): {text}', cause)
 
     def _on_ready_status(self, name, instance, summary):
         details = ', '.join(f'{k} {v}' for k, v in summary.items() if not k.startswith(MATCHED))

@@ -29,7 +29,7 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from emv_common import wire
 from emv_common.diagnostics import attach_diagnostics
-from emv_common.node_tools import declare_specs, run_hardware_node
+from emv_common.node_tools import declare_specs, leveled_log, run_hardware_node
 from emv_common.schema import EMERGENCY_STOP, FieldError, MEASUREMENT, VOLTAGE_COMMAND
 from emv_common.wire import EMV_QOS
 from emv_plant.driver import PARAMETERS, Driver, check
@@ -51,6 +51,8 @@ class DriverNode(Node):
 
     def __init__(self, write=write_attr, **node_kwargs):
         super().__init__('driver_node', **node_kwargs)
+        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        self._warn = leveled_log(self, _LOG_THROTTLE)
         values = declare_specs(self, PARAMETERS)
         self.params = check(values)
         link = Link.from_environment()
@@ -102,9 +104,8 @@ class DriverNode(Node):
             self.get_logger().error(f'driver_node stops: {type(err).__name__}: {err}{trace}')
 
     def _reject(self, cause, err):
-        self.get_logger().warning(f'rejected voltage command ({cause}, '
-                                  f'{self.driver.rejected[cause]} so far): {err}',
-                                  throttle_duration_sec=_LOG_THROTTLE)
+        self._warn('warning', f'rejected voltage command ({cause}, '
+                   f'{self.driver.rejected[cause]} so far): {err}', cause)
 
     def _on_command(self, msg):
         try:
@@ -123,9 +124,8 @@ class DriverNode(Node):
             with self._lock:
                 self.driver.emergency_stop(True)
         elif self.driver.safety.latched == 'emergency_stop':
-            self.get_logger().warning('emergency stop released on the topic; it stays latched '
-                                      'until driver_node restarts',
-                                      throttle_duration_sec=_LOG_THROTTLE)
+            self._warn('warning', 'emergency stop released on the topic; it stays latched '
+                       'until driver_node restarts', 'emergency_stop')
 
     def status(self):
         """Counters for logs and diagnostics (see :meth:`Driver.status`)."""

@@ -19,7 +19,7 @@ from rclpy.node import Node
 
 from emv_common.diagnostics import attach_diagnostics
 from emv_common.lockstep import ArrayPublisher, ClockPublisher, array_subscription
-from emv_common.node_tools import declare_specs, run_node, wall_timer
+from emv_common.node_tools import declare_specs, leveled_log, run_node, wall_timer
 from emv_common.parameters import ParameterError, check_one
 from emv_common.readiness import announce_ready
 from emv_common.schema import (CLOCK, FieldError, MEASUREMENT, PLANT_CONTACT, PLANT_TRUTH,
@@ -40,6 +40,8 @@ class PlantNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__('plant_node', **node_kwargs)
+        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        self._warn = leveled_log(self, _LOG_THROTTLE)
         self.params = check(declare_specs(self, PARAMETERS, _RUNTIME))
         self.plant = Plant(self.params)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -86,9 +88,8 @@ class PlantNode(Node):
             return None
 
     def _warn_rejected(self, cause, err):
-        self.get_logger().warning(f'rejected voltage command ({cause}, '
-                                  f'{self.plant.rejected[cause]} so far): {err}',
-                                  throttle_duration_sec=_LOG_THROTTLE)
+        self._warn('warning', f'rejected voltage command ({cause}, '
+                   f'{self.plant.rejected[cause]} so far): {err}', cause)
 
     def _on_command(self, msg):
         cmd = self._unpack(msg)
