@@ -57,7 +57,7 @@ def test_a_command_acts_from_the_next_step_boundary(device):
     assert dev.next_boundary() == pytest.approx(3.0 * STEP)
 
 
-def test_an_iteration_rereads_only_what_the_driver_wrote(device, monkeypatch):
+def test_an_iteration_reads_the_files_only_after_the_driver_wrote_one(device, monkeypatch):
     dev = device
     _command(dev, 0.0, 0.5)
     dev.poll(0.0)
@@ -68,5 +68,33 @@ def test_an_iteration_rereads_only_what_the_driver_wrote(device, monkeypatch):
     assert read == []
     write_attr(f'{dev.pwm[1]}/duty_cycle', round(0.25 * PERIOD))
     dev.poll(2.0 * STEP + 1e-9)
-    assert read == [f'{dev.pwm[1]}/duty_cycle']
+    assert f'{dev.pwm[1]}/duty_cycle' in read
     assert dev.voltages()[1] == pytest.approx(0.25 * dev.supply)
+
+
+def test_a_polarity_flip_written_during_an_iteration_never_latches_the_old_polarity(
+        tmp_path, monkeypatch):
+    """The driver flips a coil negative as duty 0, direction line, duty; when
+    the line and the duty land after the device took the first write's event,
+    the new duty must not be latched with the old direction (+supply)."""
+    dev = FakeDevice(str(tmp_path), load_calibration(CAL), 'hoffmann2003', step=STEP,
+                     direction_lines=(0, 1))
+    for export, n in ((dev.chip, 1), (dev.chip, 0), (dev.gpio, 0), (dev.gpio, 1)):
+        write_attr(f'{export}/export', n)
+        dev.poll(-1.0)
+    for ch in (0, 1):
+        write_attr(f'{dev.pwm[ch]}/period', PERIOD)
+    _command(dev, 0.0, 0.5)
+    dev.poll(0.0)
+    events = dev._notify.read
+
+    def late(timeout=0):
+        taken = events(timeout=timeout)
+        write_attr(f'{dev.gpio}/gpio1/value', 1)
+        write_attr(f'{dev.pwm[1]}/duty_cycle', PERIOD)
+        monkeypatch.setattr(dev._notify, 'read', events)
+        return taken
+    write_attr(f'{dev.pwm[1]}/duty_cycle', 0)
+    monkeypatch.setattr(dev._notify, 'read', late)
+    dev.poll(STEP + 1e-9)
+    assert dev._u[1] == -dev.supply

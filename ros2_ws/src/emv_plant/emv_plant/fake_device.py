@@ -139,6 +139,11 @@ class FakeDevice:
         self.lost_samples = 0
         self._now = None
         self._raw = {}
+        # (quantity, volts from its value, raw file) of each ADC channel
+        self._adc = [(name, c.calibration.inverse,
+                      f'{device_path(root, c.device)}/in_voltage{c.channel}_raw')
+                     for name, c in calibration.items()]
+        self._value = {}        # ADC quantity -> the value its file shows
         self._enabled = (False, False)
         self._open = {}         # path -> Attribute
         # the files the driver wrote since the last iteration: inotify on the tree's
@@ -150,6 +155,7 @@ class FakeDevice:
         for folder in (self.chip, self.gpio):
             self._watch(folder)
         self._u = (0.0, 0.0)    # the coil voltages latched at the last step boundary
+        self._applied = None    # voltages() as the files held at the last change
         self._last_state = None
         # the compiled kernel loads (or compiles) now, not in the first sample
         Simulator(self.model, step, initial_state, compiled=True)
@@ -162,12 +168,14 @@ class FakeDevice:
             self._folders[self._notify.add_watch(folder, flags.MODIFY | flags.MOVED_TO)] = folder
 
     def _take_changes(self):
-        """Forget what the files changed since the last call held: the next
-        :meth:`_read` of them reads them again."""
-        for event in self._notify.read(timeout=0):
-            folder = self._folders.get(event.wd)
-            if folder is not None:
-                self._text.pop(f'{folder}/{event.name}', None)
+        """True if the driver wrote a file since the last call; then every file
+        is read again.  (Not only those the events name: a direction line and
+        a duty written just after the events were read would otherwise latch
+        the new duty with the old direction, a pulse of the wrong polarity.)"""
+        changed = any(event.wd in self._folders for event in self._notify.read(timeout=0))
+        if changed:
+            self._text.clear()
+        return changed
 
     def _exports(self):
         for export, template, files in ((f'{self.chip}/export', f'{self.chip}/pwm{{}}',
@@ -239,12 +247,15 @@ class FakeDevice:
         phi_l, phi_u = m.fluxes(state)
         values = {'position': state[0], 'current_l': i_l, 'current_u': i_u,
                   'supply': self.supply, 'flux_l': phi_l, 'flux_u': phi_u}
-        top = (1 << self.bits) - 1
-        for name, c in self.cal.items():
-            raw = min(max(round(c.calibration.inverse(values[name]) * 1e3 / self.scale), 0), top)
+        top, scale = (1 << self.bits) - 1, self.scale
+        for name, inverse, path in self._adc:
+            value = values[name]
+            if self._value.get(name) == value:
+                continue             # (the supply: constant)
+            self._value[name] = value
+            raw = min(max(round(inverse(value) * 1e3 / scale), 0), top)
             if self._raw.get(name) != raw:   # only what changed
-                self._file(f'{device_path(self.root, c.device)}/in_voltage{c.channel}_raw',
-                           writable=True).write(raw)
+                self._file(path, writable=True).write(raw)
                 self._raw[name] = raw
 
     def poll(self, now):
@@ -257,10 +268,13 @@ class FakeDevice:
         if self._last_poll is not None:
             self.poll_period.add(now - self._last_poll)
         self._last_poll = self._now = now
-        self._take_changes()
-        self._exports()
-        u_l, u_u, on_l, on_u = self.voltages()
-        self._report_enables((on_l, on_u))
+        if self._take_changes() or self._applied is None:
+            # (in flight the ADC writes alone take most of a 50 us step: the files'
+            # voltages are worked out again only when the driver wrote one)
+            self._exports()
+            self._applied = self.voltages()
+            self._report_enables(self._applied[2:])
+        u_l, u_u, on_l, on_u = self._applied
         if self.sim is None:
             seat = 1 if self.initial_state == 'closed' else -1
             if not (on_u if seat > 0 else on_l):
