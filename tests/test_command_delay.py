@@ -59,7 +59,7 @@ def test_the_delay_needs_an_estimator_and_one_sample():
     with pytest.raises(ValueError, match='0 or 1'):
         make_controller('lqr', m, T, m.default_supply, 'ekf', command_delay=2)
     spec = next(s for s in DRIVER if s.name == 'command_delay')
-    assert spec.default == 0 and spec.test(1) and not spec.test(2) and not spec.test(0.5)
+    assert spec.default == 1 and spec.test(0) and not spec.test(2) and not spec.test(0.5)
 
 
 @pytest.mark.parametrize('controller, estimator, delay', (

@@ -17,7 +17,7 @@
     pwm_period: 50000            # ns (20 kHz)
     pwm_polarity: normal
     max_duty: 1.0
-    command_delay: 0             # 1: a command acts from the next sample (lqr predicts)
+    command_delay: 1             # a command acts from the next sample: lqr predicts over it
     direction: none              # none | sysfs | gpiod (H-bridge direction lines)
     direction_line_l: 0
     direction_line_u: 1

@@ -41,7 +41,7 @@ PARAMETERS = (
     Spec('pwm_polarity', 'normal', ' | '.join(POLARITIES), one_of(*POLARITIES),
          'PWM output polarity'),
     Spec('max_duty', 1.0, '[0, 1]', finite(0.0, 1.0), 'duty cycles are clipped to this'),
-    Spec('command_delay', 0, '0 | 1', one_of(0, 1),
+    Spec('command_delay', 1, '0 | 1', one_of(0, 1),
          'samples after which a command acts: 1 where it is written after the read and '
          'update of its sample and the PWM takes it at its next period; lqr with an '
          "estimator then predicts over it (docs/realtime.md)"),
