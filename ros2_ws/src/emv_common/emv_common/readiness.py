@@ -37,11 +37,8 @@ __all__ = ['AGREED', 'MATCHED', 'ReadyWatch', 'announce_ready', 'disagreement']
 AGREED = ('model', 'sample_time')
 #: key prefix in a ready status of an output's matched-reader count ('matched /emv/x')
 MATCHED = 'matched '
-#: s between checks of the outputs' matched counts; once they have held for
-#: _QUIET_AFTER s, every _QUIET_PERIOD s (each check wakes the node's executor,
-#: and in realtime_loop's process it then takes the GIL from the loop thread)
+#: s between checks of the outputs' matched counts
 _MATCH_PERIOD = 0.05
-_QUIET_AFTER, _QUIET_PERIOD = 2.0, 1.0
 
 
 def announce_ready(node, outputs=None, **summary):
@@ -51,7 +48,7 @@ def announce_ready(node, outputs=None, **summary):
     changes.  Call it last in the constructor (after every endpoint)."""
     status = _Status(node, tuple(outputs or ()), summary)
     if status.outputs:
-        status.timer = wall_timer(node, _MATCH_PERIOD, status.check)
+        wall_timer(node, _MATCH_PERIOD, status.publish)
     return status.instance
 
 
@@ -68,34 +65,18 @@ class _Status:
         # the node keeps its publishers: the latched sample lives as long as the node
         self._pub = node.create_publisher(DiagnosticStatus, READY, READY_QOS)
         self._reported = None
-        self.timer = None
-        self._quiet = 0.0      # s the counts have held
         self.publish()
 
-    def check(self):
-        """The timer's callback: :meth:`publish`, checking less often once the
-        counts hold and again often when one changes."""
-        period = self.timer.timer_period_ns * 1e-9
-        if self.publish():
-            self._quiet, period = 0.0, _MATCH_PERIOD
-        else:
-            self._quiet += period
-            if self._quiet >= _QUIET_AFTER:
-                period = _QUIET_PERIOD
-        if round(period * 1e9) != self.timer.timer_period_ns:
-            self.timer.timer_period_ns = round(period * 1e9)
-
     def publish(self):
-        """Publish the status if it is new or a matched count changed; True if so."""
+        """Publish the status if it is new or a matched count changed."""
         counts = [(p.topic_name, p.get_subscription_count()) for p in self.outputs]
         if counts == self._reported:
-            return False
+            return
         self._reported = counts
         self._pub.publish(DiagnosticStatus(
             level=DiagnosticStatus.OK, name=self._name, message='ready',
             hardware_id=self.instance, values=self._summary + [
                 KeyValue(key=MATCHED + topic, value=str(n)) for topic, n in counts]))
-        return True
 
 
 def disagreement(own_name, own, name, summary):
