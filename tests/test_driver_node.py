@@ -268,7 +268,8 @@ def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_c
     domain = ros_context.get_domain_id()
     _started.append(subprocess.Popen(
         [sys.executable, '-m', 'emv_plant.fake_device', '--root', tree, '--calibration', CAL,
-         '--model', 'peterson2006', '--direction-lines', '0', '1', '--summary', summary],
+         '--model', 'peterson2006', '--direction-lines', '0', '1', '--summary', summary,
+         '--priority', '50'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     end = time.monotonic() + 30
     while not os.path.exists(f'{tree}/{READY}') and time.monotonic() < end:
@@ -279,7 +280,7 @@ def test_the_realtime_loop_on_the_fake_device_is_judged_by_its_truth(root, ros_c
          '-p', f'calibration_file:={CAL}', '-p', 'model:=peterson2006',
          '-p', 'controller:=posflux', '-p', 'sample_time:=0.002', '-p', 'direction:=sysfs',
          '-p', 'current_limit:=24.0', '-p', 'watchdog_timeout:=0.25', '-p', 'auto_cycles:=2',
-         '-p', 'auto_interval:=0.05'],
+         '-p', 'auto_interval:=0.05', '-p', 'priority:=50'],
         env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     _started.append(loop)
     client = Client(ros_context)
