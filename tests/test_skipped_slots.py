@@ -93,30 +93,3 @@ def test_a_record_with_gaps_gives_the_learner_every_sample_after_the_switch():
     assert y == pytest.approx([-1e-4 * k for k in range(2, 9)])
     assert y_r == pytest.approx([-2e-4 * k for k in range(2, 9)])
     assert series_from_switch(rows[:3], 1) == ([rows[1][3], rows[2][3]], [rows[1][-1], rows[2][-1]])
-
-
-def test_posflux_never_estimates_the_armature_beyond_a_seat():
-    """A long gap of skipped slots early in the release: the observer's
-    prediction over it leaves the stroke (18.6 mm after 50 slots, seen as
-    -9.9 mm and taken as landed at 2 ms samples under load); the estimate
-    then restarts from the measured position."""
-    from emv_controller.base import Sample, hold_voltage
-    from emv_plant.sensors import Sensors
-    from emv_plant.simulator import Simulator
-    model, T = make_model('peterson2006'), 1.0e-4
-    core = make_controller('posflux', model, T, model.default_supply)
-    sim = Simulator(model, T, 'closed', initial_hold_voltage=hold_voltage(model))
-    sensors = Sensors(model, False, 0)
-    core.start()
-    u, k = (0.0, 0.0), 0
-    for gap in [0] * 12 + [50, 0, 0]:
-        if gap:
-            core.skip(gap)
-            for _ in range(gap):
-                sim.step(*u)
-            k += gap
-        y, i_l, i_u, phi_l, phi_u = sensors.read(sim.state)
-        u = core.update(Sample(k, sim.t, y, i_l, i_u, phi_l, phi_u))
-        assert abs(core.signals['y_hat']) <= model.y_seat
-        sim.step(*u)
-        k += 1

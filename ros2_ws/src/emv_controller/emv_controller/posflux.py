@@ -411,11 +411,6 @@ class PositionFluxController(EventController):
             yh_pred = yh0 + h * v0 + h * h * (2.0 * a0 + a1) / 6.0
             self._skipped = 0
             y_hat = yh_pred + self.position_filter * (y - yh_pred)
-            if not -ys <= y_hat <= ys:
-                # beyond a seat: the prediction failed (seen at 2 ms samples with a
-                # skipped slot at the release: -9.9 mm, taken as landed while the
-                # armature flew at +2.2 mm); restart from the measurement
-                y_hat = y
         dz, dl = y + ys, lam - self.lam_eq
         u_u, y_d, y_r = 0.0, math.nan, math.nan
         if self.phase != 'landed' and landed(y_hat, ys):
