@@ -19,7 +19,8 @@ its start, latches the duties and directions the files hold now (a PWM takes
 a new duty at the start of its period: a command acts 0 to one step after
 it is written) and writes the ADC of the state at the boundary (a
 conversion triggered by the PWM period: a reading is 0 to one step old).  It
-rereads only the files the driver changed (inotify on the tree's folders).
+reads the files again only after the driver wrote one (inotify on the tree's
+folders).
 Before this it polled: a measurement up to a poll old and a command acting
 up to a poll late, 130 us each at 10 kHz, a delay the designs do not hold
 (docs/realtime.md).
@@ -146,12 +147,11 @@ class FakeDevice:
         self._value = {}        # ADC quantity -> the value its file shows
         self._enabled = (False, False)
         self._open = {}         # path -> Attribute
-        # the files the driver wrote since the last iteration: inotify on the tree's
-        # folders, so an iteration reads only what changed (the PWM, direction and
-        # export files it read every time cost 40 us of a 100 us sample)
+        # whether the driver wrote since the last iteration: inotify on the tree's
+        # folders, so an iteration without a write reads no file (the PWM, direction
+        # and export files it read every time cost 40 us of a 100 us sample)
         self._notify = INotify(nonblocking=True)
         self._folders = {}      # watch descriptor -> folder
-        self._text = {}         # path -> its first line, as last read
         for folder in (self.chip, self.gpio):
             self._watch(folder)
         self._u = (0.0, 0.0)    # the coil voltages latched at the last step boundary
@@ -168,22 +168,17 @@ class FakeDevice:
             self._folders[self._notify.add_watch(folder, flags.MODIFY | flags.MOVED_TO)] = folder
 
     def _take_changes(self):
-        """True if the driver wrote a file since the last call; then every file
-        is read again.  (Not only those the events name: a direction line and
-        a duty written just after the events were read would otherwise latch
-        the new duty with the old direction, a pulse of the wrong polarity.)"""
-        changed = any(event.wd in self._folders for event in self._notify.read(timeout=0))
-        if changed:
-            self._text.clear()
-        return changed
+        """True if the driver wrote a file since the last call; the caller then
+        reads every file again.  (Not only those the events name: a direction
+        line and a duty written just after the events were read would otherwise
+        latch the new duty with the old direction, a pulse of the wrong polarity.)"""
+        return any(event.wd in self._folders for event in self._notify.read(timeout=0))
 
     def _exports(self):
         for export, template, files in ((f'{self.chip}/export', f'{self.chip}/pwm{{}}',
                                          _PWM_FILES),
                                         (f'{self.gpio}/export', f'{self.gpio}/gpio{{}}',
                                          _GPIO_FILES)):
-            if export in self._text:
-                continue        # unchanged since it was last cleared
             attr = self._file(export, writable=True)
             text = attr.read() if attr else ''
             if text:
@@ -192,7 +187,6 @@ class FakeDevice:
                     _files(folder, files)
                     self._watch(folder)
                 attr.clear()
-            self._text[export] = ''
 
     def _file(self, path, writable=False):
         """The file at ``path`` kept open (None while it does not exist): its
@@ -206,13 +200,10 @@ class FakeDevice:
         return attr
 
     def _read(self, path):
-        text = self._text.get(path)
-        if text is None:
-            attr = self._file(path)
-            if attr is None:
-                raise FileNotFoundError(path)
-            text = self._text[path] = attr.read()
-        return text
+        attr = self._file(path)
+        if attr is None:
+            raise FileNotFoundError(path)
+        return attr.read()
 
     def voltages(self):
         """``(u_l, u_u, enabled_l, enabled_u)``: coil voltages the PWM (and
