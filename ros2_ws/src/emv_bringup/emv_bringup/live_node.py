@@ -43,7 +43,7 @@ class LiveNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__('live_view', **node_kwargs)
-        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        # one line per rejection cause per second (leveled_log: not rclpy's throttle)
         self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         try:

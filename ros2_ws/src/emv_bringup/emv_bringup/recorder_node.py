@@ -129,7 +129,7 @@ class RecorderNode(Node):
 
     def __init__(self, stop_event=None, **node_kwargs):
         super().__init__('recorder', **node_kwargs)
-        # losses of one topic at most once a second (rclpy's throttle costs 2 ms a call,
+        # one line per topic's losses per second (leveled_log: not rclpy's throttle,
         # and losses come when the recorder is already behind)
         self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))

@@ -94,7 +94,7 @@ class InnerLoop:
         try:
             core = make_controller(p['controller'], model, p['sample_time'], supply,
                                    p['estimator'],
-                                   **dict(options, **({'compiled': True} if self.compiled else {})))
+                                   **(dict(options, compiled=True) if self.compiled else options))
         except ValueError as err:
             if not self.compiled:
                 raise

@@ -141,7 +141,7 @@ class SupervisorNode(Node):
 
     def __init__(self, learners=None, **node_kwargs):
         super().__init__('ilc_supervisor', **node_kwargs)
-        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        # one line per rejection cause per second (leveled_log: not rclpy's throttle)
         self._warn = leveled_log(self, 1.0)
         p = check_specs(PARAMETERS, declare_specs(self, PARAMETERS))
         self.params = p

@@ -51,7 +51,7 @@ class DriverNode(Node):
 
     def __init__(self, write=write_attr, **node_kwargs):
         super().__init__('driver_node', **node_kwargs)
-        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        # one line per rejection cause per second (leveled_log: not rclpy's throttle)
         self._warn = leveled_log(self, _LOG_THROTTLE)
         values = declare_specs(self, PARAMETERS)
         self.params = check(values)

@@ -40,7 +40,7 @@ class PlantNode(Node):
 
     def __init__(self, **node_kwargs):
         super().__init__('plant_node', **node_kwargs)
-        # rejections of one cause at most once a second (rclpy's throttle costs 2 ms a call)
+        # one line per rejection cause per second (leveled_log: not rclpy's throttle)
         self._warn = leveled_log(self, _LOG_THROTTLE)
         self.params = check(declare_specs(self, PARAMETERS, _RUNTIME))
         self.plant = Plant(self.params)
