@@ -11,8 +11,8 @@ flight, landing, seated), stepped by ``Simulator(..., compiled=True)`` and by
 the pure-Python simulator, events alternating between the two so both see the
 same machine load.  Every ``step`` call is timed: p50 / p99 (us) and
 samples/s (samples over the summed step time); ``kernel %`` is the share of
-samples the kernel did (the rest, with a seat event or stiff, are Python's
-whatever ``compiled`` says).  An untimed check compares the two simulators'
+samples the kernel did (seat events included; the rest, stiff ones, are
+Python's Radau whatever ``compiled`` says).  An untimed check compares the two simulators'
 final states (exit code 1 if they differ by more than a relative 1e-12).
 Construction, compilation and cache loading are outside the timings (the
 kernel compiles or loads at the first ``compiled=True`` construction).
@@ -56,10 +56,10 @@ class _Counted:
         self.kernel, self.calls, self.samples = kernel, 0, 0
 
     def step(self, sim, u_l, u_u):
-        n_sub = self.kernel.step(sim, u_l, u_u)
+        out = self.kernel.step(sim, u_l, u_u)
         self.calls += 1
-        self.samples += n_sub > 0
-        return n_sub
+        self.samples += out[0] > 0
+        return out
 
 
 def _kernel_share(model, sample_time, u_l):

@@ -45,9 +45,9 @@ class _Counted:
         self.kernel, self.samples = kernel, 0
 
     def step(self, sim, u_l, u_u):
-        n_sub = self.kernel.step(sim, u_l, u_u)
-        self.samples += bool(n_sub)
-        return n_sub
+        out = self.kernel.step(sim, u_l, u_u)
+        self.samples += bool(out[0])
+        return out
 
 
 def _voltages(sim, phase, hold, catch, supply):
@@ -100,8 +100,8 @@ def test_valve_event_equals_python(name, options, sample_time, gas, restitution)
     assert {c.seat for c in contacts} == {-1, 1}
     if restitution:
         assert len(contacts) > 2
-    # most samples are the kernel's, those with seat events are Python's
-    assert ref.n > compiled > 0.8 * ref.n
+    # every sample is the kernel's, seat events included, but the stiff ones (Radau)
+    assert compiled == ref.n - ref.stiff_samples
 
 
 def test_saturated_chung_hold_goes_to_radau_equally():

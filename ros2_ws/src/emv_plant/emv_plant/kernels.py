@@ -5,22 +5,26 @@ models: the kernel must reproduce :mod:`emv_plant.simulator`'s substeps and
 seat checks bit for bit, which no ODE library's solver does (and
 ``solve_ivp`` costs about a millisecond per call).
 
-What is compiled: one whole sample in the common case, i.e. the substep
-count from the model's stiffness rate, the RK4 substeps of the free-flight or
-the seated equations (with the gas force), and the checks the Python path
-makes after each substep.  :func:`_sample` reports whether that sample holds
-no event; otherwise (the armature reaches a seat, a seated armature is pulled
-away, a substep overflows, the substep count exceeds the cap or the rate
-outgrows the substep at the end) the simulator discards it and redoes the
-sample from its start in Python exactly as without kernels (root finding,
-restitution, Radau).  All models of :data:`emv_plant.models.MODELS` are
-covered: ``hoffmann2003`` (and ``_printed``), ``peterson2006`` and
-``chung2007`` with and without ``eddy_currents`` (its stiff samples, e.g. a
-saturated coil on the seat, are always Python's Radau).
+What is compiled: one whole sample, i.e. the substep count from the model's
+stiffness rate, the RK4 substeps of the free-flight or the seated equations
+(with the gas force), and the seat events inside them as
+``Simulator._advance`` handles them: a seated armature pulled away, an
+impact (restitution, rebounds), each instant found by the simulator's
+bisection (``simulator.event_time``) on the restarted RK4 step.  :func:`_sample`
+reports whether it did the sample; otherwise (a substep overflows, the
+substep count exceeds the cap or the rate outgrows the substep at the end,
+an event the Python path would refuse, more than ``_MAX_CONTACTS`` impacts)
+the simulator redoes the sample from its start in Python exactly as without
+kernels (Radau for the stiff ones).  A seat event in Python took 280-430 us
+of a 50-100 us sample in the fake device.  All models of
+:data:`emv_plant.models.MODELS` are covered: ``hoffmann2003`` (and
+``_printed``), ``peterson2006`` and ``chung2007`` with and without
+``eddy_currents`` (its stiff samples, e.g. a saturated coil on the seat, are
+always Python's Radau).
 
 Equality: each ``_*_rhs`` and ``_chung_rate`` below repeats its model's
-``derivatives`` / ``stiffness_rate`` with the same operations in the same
-order (``min`` / ``max`` spelled out with Python's NaN semantics).  numba
+``derivatives`` / ``stiffness_rate``, and :func:`_event_time` the
+simulator's ``event_time``, with the same operations in the same order (``min`` / ``max`` spelled out with Python's NaN semantics).  numba
 compiles without fast-math (IEEE rounding, no fused multiply-add) and calls
 the same libm ``exp``, so a compiled sample equals the Python one to the bit;
 tests/test_plant_kernels.py holds whole valve events equal.  The model's
@@ -41,6 +45,10 @@ __all__ = ['SampleKernel']
 # mirrors of emv_plant.simulator's constants (it imports this module, not vice versa)
 _MAX_SUBSTEPS = 32
 _RK4_STABLE = 2.5
+_MAX_EVENTS = 1000
+_XTOL = 1e-16
+_RTOL = 4.0 * 2.220446049250313e-16 + 1e-18
+_MAX_HALVINGS = 200
 
 _HOFFMANN, _PETERSON, _CHUNG = 0, 1, 2
 
@@ -210,19 +218,156 @@ def _rk4_substep(model, p, s, u_l, u_u, opening, gas_peak, seated, h, w):
         s[j] = s[j] + h6 * (k1[j] + 2.0 * (k2[j] + k3[j]) + k4[j])
 
 
-_SIGNATURES = [types.int64(types.int64, types.float64[::1], types.UniTuple(types.float64, n), types.float64[::1],
-                           types.float64, types.float64, types.boolean, types.float64,
-                           types.int64, types.float64, types.float64)
+# seat events: the event functions the root finder solves, and the most
+# impacts one compiled sample records (more go to the Python path)
+_DEPARTURE, _APEX, _CROSSING = 0, 1, 2
+_MAX_CONTACTS = 16
+
+
+@njit(cache=True)
+def _restarted(model, p, s0, u_l, u_u, opening, gas_peak, seated, tau, w, x):
+    """The substep's interpolant (simulator.rk4_step from ``s0`` over ``tau``) into ``x``."""
+    for j in range(len(s0)):
+        x[j] = s0[j]
+    _rk4_substep(model, p, x, u_l, u_u, opening, gas_peak, seated, tau, w)
+
+
+@njit(cache=True)
+def _event_value(tau, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, w, x):
+    """At ``tau`` into the substep from ``s0``: the pull away from seat ``seat``
+    (Simulator._pull_away), the velocity (the apex of a rebound) or the
+    distance past seat ``side``."""
+    _restarted(model, p, s0, u_l, u_u, opening, gas_peak, mode == _DEPARTURE, tau, w, x)
+    if mode == _DEPARTURE:
+        _derivatives(model, p, x, u_l, u_u, opening, gas_peak, False, w[0])
+        return -seat * w[0][1]
+    if mode == _APEX:
+        return x[1]
+    return x[0] - side * p[0]
+
+
+@njit(cache=True)
+def _event_time(mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, lo, hi, w, x):
+    """simulator.event_time of :func:`_event_value`, the same steps.  (Not
+    that function compiled: a compiled function passed as an argument, whose
+    body calls others, keeps numba from caching its caller.)"""
+    f_lo = _event_value(lo, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, w, x)
+    f_hi = _event_value(hi, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, w, x)
+    if not (math.isfinite(f_lo) and math.isfinite(f_hi)) or f_lo * f_hi > 0.0:
+        return math.nan
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    for _ in range(_MAX_HALVINGS):
+        if hi - lo < _XTOL + _RTOL * max(abs(lo), abs(hi)):
+            return lo if abs(f_lo) < abs(f_hi) else hi
+        mid = lo + 0.5 * (hi - lo)
+        f_mid = _event_value(mid, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side,
+                             w, x)
+        if not math.isfinite(f_mid):
+            return math.nan
+        if f_mid == 0.0:
+            return mid
+        if (f_mid < 0.0) == (f_lo < 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
+    return math.nan
+
+
+@njit(cache=True)
+def _substep(model, p, s, u_l, u_u, gas_peak, t, h, flags, contacts, restitution,
+             min_bounce, w, s0, x):
+    """Simulator._advance with RK4 segments: advance ``s`` over ``h`` from time
+    ``t`` through the seat events inside.  ``flags`` holds seat, opening and
+    the impacts recorded in ``contacts``.  False: Python must redo the sample
+    (a step overflowed, an event it would refuse, too many impacts)."""
+    n = len(s)
+    y_seat = p[0]
+    for _ in range(_MAX_EVENTS):
+        if h <= 0.0:
+            return True
+        seat, opening = flags[0], flags[1] != 0
+        for j in range(n):
+            s0[j] = s[j]
+        _rk4_substep(model, p, s, u_l, u_u, opening, gas_peak, seat != 0, h, w)
+        for j in range(n):
+            if not math.isfinite(s[j]):
+                return False
+        if seat != 0:
+            _derivatives(model, p, s, u_l, u_u, opening, gas_peak, False, w[0])
+            if -seat * w[0][1] <= 0.0:
+                return True
+            tau = 0.0
+            _derivatives(model, p, s0, u_l, u_u, opening, gas_peak, False, w[0])
+            if -seat * w[0][1] <= 0.0:
+                tau = _event_time(_DEPARTURE, model, p, s0, u_l, u_u, opening, gas_peak, seat,
+                                  0, 0.0, h, w, x)
+                if not math.isfinite(tau):
+                    return False
+                _restarted(model, p, s0, u_l, u_u, opening, gas_peak, True, tau, w, s)
+            else:
+                for j in range(n):
+                    s[j] = s0[j]
+            if seat > 0:
+                flags[1] = 1
+            flags[0] = 0
+        else:
+            side = 1 if s[0] >= y_seat else (-1 if s[0] <= -y_seat else 0)
+            if side == 0:
+                return True
+            if s0[0] == side * y_seat and s0[1] == 0.0:
+                # a hop shorter than a substep: it stays (as the Python path)
+                flags[0], flags[1] = side, 0
+                _restarted(model, p, s0, u_l, u_u, False, gas_peak, True, h, w, s)
+                for j in range(n):
+                    if not math.isfinite(s[j]):
+                        return False
+                return True
+            lo = 0.0
+            if s0[0] == side * y_seat:      # rebounded: the impact follows the apex
+                lo = _event_time(_APEX, model, p, s0, u_l, u_u, opening, gas_peak, 0, side,
+                                 0.0, h, w, x)
+                if not math.isfinite(lo):
+                    return False
+            tau = _event_time(_CROSSING, model, p, s0, u_l, u_u, opening, gas_peak, 0, side,
+                              lo, h, w, x)
+            if not math.isfinite(tau) or flags[2] == _MAX_CONTACTS:
+                return False
+            _restarted(model, p, s0, u_l, u_u, opening, gas_peak, False, tau, w, s)
+            k = flags[2]
+            contacts[k, 0], contacts[k, 1], contacts[k, 2] = t + tau, s[1], side
+            flags[2] = k + 1
+            s[0] = side * y_seat
+            v_out = -restitution * s[1]
+            if abs(v_out) > min_bounce:
+                s[1] = v_out
+            else:
+                s[1] = 0.0
+                flags[0], flags[1] = side, 0
+        t += tau
+        h -= tau
+    return False
+
+
+_SIGNATURES = [types.int64(types.int64, types.float64[::1], types.UniTuple(types.float64, n),
+                           types.float64[::1], types.float64, types.float64, types.float64,
+                           types.float64, types.float64, types.float64, types.float64,
+                           types.float64, types.int64[::1], types.float64[:, ::1])
                for n in (4, 6)]
 
 
 @njit(_SIGNATURES, cache=True)
-def _sample(model, p, state, out, u_l, u_u, opening, gas_peak, seat, sample_time,
-            rate_step):
-    """Simulator.step's explicit path for a sample without seat events.
+def _sample(model, p, state, out, u_l, u_u, gas_peak, t0, sample_time, rate_step,
+            restitution, min_bounce, flags, contacts):
+    """Simulator.step's explicit path, seat events included.
 
-    Writes the end state into ``out`` and returns the substeps taken, or 0
-    if the sample must be done by the Python path (``out`` is then garbage).
+    ``flags`` holds the seat and opening on entry and after the sample, and
+    the impacts written to ``contacts``.  Writes the end state into ``out``
+    and returns the substeps taken, or 0 if the sample must be done by the
+    Python path (a stiff sample for Radau, or one it would raise on; ``out``
+    and ``flags`` are then garbage).
     """
     n = len(state)
     s = out
@@ -233,18 +378,12 @@ def _sample(model, p, state, out, u_l, u_u, opening, gas_peak, seat, sample_time
         return 0
     n_sub = max(math.ceil(x), 1)
     h = sample_time / n_sub
-    y_seat = p[0]
+    flags[2] = 0
     w = np.empty((5, n))
-    for _ in range(n_sub):
-        _rk4_substep(model, p, s, u_l, u_u, opening, gas_peak, seat != 0, h, w)
-        for j in range(n):
-            if not math.isfinite(s[j]):
-                return 0
-        if seat != 0:
-            _derivatives(model, p, s, u_l, u_u, opening, gas_peak, False, w[0])
-            if not -seat * w[0][1] <= 0.0:   # pulled away from the seat
-                return 0
-        elif s[0] >= y_seat or s[0] <= -y_seat:
+    s0, xs = np.empty(n), np.empty(n)
+    for k in range(n_sub):
+        if not _substep(model, p, s, u_l, u_u, gas_peak, t0 + k * h, h, flags, contacts,
+                        restitution, min_bounce, w, s0, xs):
             return 0
     if not _rate(model, p, s) * h < _RK4_STABLE:
         return 0
@@ -264,25 +403,36 @@ class SampleKernel:
         self._params = self._parameters(model)
         self._p = np.array(self._params, dtype=np.float64)
         self._out = np.empty(len(model.state_names))
+        self._flags = np.zeros(3, dtype=np.int64)        # seat, opening, impacts
+        self._contacts = np.empty((_MAX_CONTACTS, 3))    # t, v, seat of each impact
         # warm-up (loads the signatures' machine code, any later call is a sample's)
+        self._flags[0] = 1
         _sample(self._id, self._p, tuple(model.seated_state(1, 0.0)), self._out, 0.0, 0.0,
-                False, 0.0, 1, 1.0e-4, 0.1)
+                0.0, 0.0, 1.0e-4, 0.1, 0.0, 1.0e-3, self._flags, self._contacts)
 
     def _parameters(self, model):
         return self._spec(model) + (1.0 / model.fastest_time_constant,)
 
     def step(self, sim, u_l, u_u):
-        """Advance ``sim`` one sample if the sample holds no seat event.
+        """Advance ``sim`` one sample unless it needs the Python path (see the
+        module docstring).
 
-        Returns the substeps taken, with ``sim.state`` updated; 0 leaves
-        ``sim`` untouched for the Python path.
+        Returns ``(substeps taken, impacts as (t, v, seat) tuples)`` with
+        ``sim``'s state, seat and opening updated; 0 substeps leave ``sim``
+        untouched for the Python path.
         """
         params = self._parameters(sim.model)
         if params != self._params:
             self._params = params
             self._p[:] = params
-        n_sub = _sample(self._id, self._p, tuple(sim.state), self._out, u_l, u_u, sim.opening,
-                        sim.gas_force_peak, sim.seat, sim.sample_time, sim.rate_step)
-        if n_sub:
-            sim.state = self._out.tolist()
-        return n_sub
+        flags = self._flags
+        flags[0], flags[1] = sim.seat, sim.opening
+        n_sub = _sample(self._id, self._p, tuple(sim.state), self._out, u_l, u_u,
+                        sim.gas_force_peak, sim.n * sim.sample_time, sim.sample_time,
+                        sim.rate_step, sim.restitution, sim.min_bounce_velocity, flags,
+                        self._contacts)
+        if not n_sub:
+            return 0, ()
+        sim.state = self._out.tolist()
+        sim.seat, sim.opening = int(flags[0]), bool(flags[1])
+        return n_sub, [(t, v, int(seat)) for t, v, seat in self._contacts[:flags[2]].tolist()]

@@ -9,7 +9,7 @@ millisecond per call, a hand-unrolled RK4 step some microseconds.  The test
 suite checks it against ``solve_ivp`` (DOP853, rtol 1e-12).
 
 Seat contact (both seats): when a substep carries the armature past a seat,
-the crossing instant is found inside that substep by root finding on the
+the crossing instant is found inside that substep by bisection on the
 RK4 solution restarted from the substep's beginning (so the impact time and
 velocity have the integrator's accuracy, never a sample's rounding).  The
 impact is plastic by default (``restitution`` = 0); with ``restitution`` e > 0
@@ -29,11 +29,10 @@ import math
 from collections import namedtuple
 
 from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from emv_common.schema import PLANT_TRUTH
 
-__all__ = ['Contact', 'Simulator', 'rk4_step']
+__all__ = ['Contact', 'Simulator', 'event_time', 'rk4_step']
 
 #: one impact on a seat: time (s), velocity (m/s, signed), seat (+1 upper, -1 lower)
 Contact = namedtuple('Contact', 't v seat')
@@ -45,8 +44,12 @@ _MAX_SUBSTEPS = 32
 _RK4_STABLE = 2.5
 # seat events (impacts, departures) one substep may hold before it is an error
 _MAX_EVENTS = 1000
-# root-finding tolerance on the event instant inside a substep (brentq minimum)
+# tolerance of an event instant inside a substep (s, and relative: brentq's minimum)
+_XTOL = 1e-16
 _RTOL = 4.0 * 2.220446049250313e-16 + 1e-18
+# halvings of an event's bracket before it is given up (the width reaches the
+# tolerance within about 40 from a 0.1 ms substep)
+_MAX_HALVINGS = 200
 
 
 class _TooStiff(ArithmeticError):
@@ -63,6 +66,42 @@ def rk4_step(f, s, h):
     h6 = h / 6.0
     return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
             for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4)]
+
+
+def event_time(value, lo, hi):
+    """The instant in ``[lo, hi]`` where ``value(t)`` changes sign, by bisection
+    to a bracket narrower than ``_XTOL + _RTOL * |t|``: the end with the
+    smaller value.  Raises ``FloatingPointError`` when the ends do not bracket
+    a sign change or a value is not finite.
+
+    Hand-written, not scipy's ``brentq``: the compiled plant
+    (:mod:`emv_plant.kernels`) repeats it step for step, which numba cannot do
+    with scipy, so that both paths agree to the bit.  Bisection because it is
+    the simplest that meets the tolerance (about 40 values per event from a
+    0.1 ms substep).
+    """
+    f_lo, f_hi = value(lo), value(hi)
+    if not (math.isfinite(f_lo) and math.isfinite(f_hi)) or f_lo * f_hi > 0.0:
+        raise FloatingPointError(f'a seat event in [{lo}, {hi}] s of a substep has no '
+                                 f'finite sign change ({f_lo}, {f_hi})')
+    if f_lo == 0.0:
+        return lo
+    if f_hi == 0.0:
+        return hi
+    for _ in range(_MAX_HALVINGS):
+        if hi - lo < _XTOL + _RTOL * max(abs(lo), abs(hi)):
+            return lo if abs(f_lo) < abs(f_hi) else hi
+        mid = lo + 0.5 * (hi - lo)
+        f_mid = value(mid)
+        if not math.isfinite(f_mid):
+            raise FloatingPointError(f'a seat event function is {f_mid} at {mid} s')
+        if f_mid == 0.0:
+            return mid
+        if (f_mid < 0.0) == (f_lo < 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi, f_hi = mid, f_mid
+    raise FloatingPointError(f'a seat event did not converge in [{lo}, {hi}] s')
 
 
 def _sample_kernel(model):
@@ -95,9 +134,10 @@ class Simulator:
         Substep h is chosen so that h times the model's fastest local rate is
         at most this (RK4 is stable below 2.78).
     compiled : bool
-        Step samples without seat events by the numba kernel of
-        :mod:`emv_plant.kernels` (equal results, several times faster; needs
-        numba, compiled or loaded from its cache here).  Off by default.
+        Step samples (seat events included, stiff ones not) by the numba
+        kernel of :mod:`emv_plant.kernels` (equal results, several times
+        faster; needs numba, compiled or loaded from its cache here).  Off by
+        default.
     """
 
     def __init__(self, model, sample_time=1.0e-4, initial_state='closed',
@@ -161,11 +201,11 @@ class Simulator:
         """
         self._u = (float(u_l), float(u_u))
         if self._kernel is not None:
-            n_sub = self._kernel.step(self, *self._u)
+            n_sub, impacts = self._kernel.step(self, *self._u)
             if n_sub:
                 self.substeps_taken += n_sub
                 self._finish_sample()
-                return []
+                return [Contact(*c) for c in impacts]
         t0 = self.n * self.sample_time
         n_sub = self.substeps()
         contacts = []
@@ -248,8 +288,7 @@ class Simulator:
                     return
                 tau = 0.0
                 if self._pull_away(s0) <= 0.0:
-                    tau = brentq(lambda x: self._pull_away(at(x)), 0.0, h,
-                                 xtol=1e-16, rtol=_RTOL)
+                    tau = event_time(lambda x: self._pull_away(at(x)), 0.0, h)
                     s0 = at(tau)
                 self.state = list(s0)
                 if self.seat > 0:
@@ -273,9 +312,8 @@ class Simulator:
                 if s0[0] == side * ys:
                     # rebounded off this seat and back within the substep:
                     # the impact follows the apex (where v changes sign)
-                    lo = brentq(lambda x: at(x)[1], 0.0, h, xtol=1e-16, rtol=_RTOL)
-                tau = brentq(lambda x: at(x)[0] - side * ys, lo, h,
-                             xtol=1e-16, rtol=_RTOL)
+                    lo = event_time(lambda x: at(x)[1], 0.0, h)
+                tau = event_time(lambda x: at(x)[0] - side * ys, lo, h)
                 s = at(tau)
                 contacts.append(Contact(t + tau, s[1], side))
                 s[0] = side * ys
