@@ -72,6 +72,40 @@ def test_follows_a_moving_boundary_and_never_leaves_the_supply():
         assert loop.u_star <= 100.0 and loop._step <= 100.0 and loop.p <= 100.0 ** 2
 
 
+def convex(u_star, a, b):
+    """Short below ``u_star``, on time above with v^2 = a x + b x^2, x = u - u_star:
+    v^2 grows faster than linearly far above the boundary."""
+    def event(level):
+        if level < u_star:
+            return Outcome('short', None)
+        x = level - u_star
+        return Outcome('on_time', math.sqrt(a * x + b * x * x))
+    return event
+
+
+#: fits of v^2 (lqr, held seat) measured on hoffmann2003 (80-120 V: 0.02-1.06
+#: m^2/s^2) and on seed 000's rig, mass x1.1 and damping x2 (105-127 V:
+#: 0.004-0.42): the rig needs 26 V more and its v^2 rises a third as fast there
+MAPS = {'design': (78.1, 0.011, 3.7e-4), 'rig': (104.5, 0.00345, 6.8e-4)}
+
+
+@pytest.mark.parametrize('plant', sorted(MAPS))
+def test_from_a_hard_first_landing_it_descends_without_falling_short(plant, monkeypatch):
+    """The first level lands hard (0.7 m/s on the design) so that the rig lands
+    too; the steps down from there never fall short, on either, and reach the
+    target speed.  The linear model alone (v^2 = c (u - u*) with the design's
+    c at every speed) puts the boundary tens of volts low: short at once."""
+    cal = Calibration(78.0, 0.0106, 0.0, 4.3e-3)
+    event = convex(*MAPS[plant])
+    outcomes = [event(u) for u in run_loop(EnergyLoop(cal, v_target=0.03), event, 25)]
+    assert outcomes[0].kind == 'on_time' and outcomes[0].v > 0.4
+    assert all(r.kind == 'on_time' for r in outcomes), outcomes
+    assert all(r.v < 0.06 for r in outcomes[15:]), outcomes
+    monkeypatch.setattr('emv_ilc.energy._FAR_SPEED', math.inf)
+    linear = [event(u) for u in run_loop(EnergyLoop(cal, v_target=0.03), event, 2)]
+    assert linear[1].kind == 'short'
+
+
 def test_under_noise_the_correction_averages():
     import random
     rng = random.Random(1)

@@ -32,11 +32,6 @@ def test_gas_force_ramp(case):
     _judge(case)
 
 
-@pytest.mark.xfail(strict=True, reason='under noise the in-flight force estimate scatters by '
-                   'about 4 N from event to event, more than a 2 N step moves it (1.6 N), so '
-                   'the step feedforward stays off and the first opening after a step lands '
-                   'late; between 4 and 6 N and above 16 N the landing map has creeps of '
-                   '4.6-6.5 ms between the late and the on-time branch (63/80 openings soft)')
 def test_case4_noise_and_gas_force_ramp():
     _judge('case4')
 
@@ -47,21 +42,21 @@ def test_case5_posflux_peterson2006():
 
 _POSFLUX_MISSED = ('the release boost and the level are calibrated on the design model and only '
                    'the level is learned: on a plant unlike it, landings at the learned '
-                   'boundary are not soft (rig: median 0.097 / 0.098 m/s at 4.7 ms) or the '
-                   'fractured map makes the bracket oscillate (hot, cold, warm-up: 20-68 % '
+                   'boundary are not soft (rig: median 0.105 / 0.098 m/s at 4.7 ms) or the '
+                   'fractured map makes the bracket oscillate (hot, cold, warm-up: 17-86 % '
                    'soft); the inductance and stiffness spread pulls touches off (misses)')
 _MISSED = {
-    'rig-lqr': 'the heavier, doubly damped armature needs about 108 V and lands only late or '
-               'hard; the first event (design level) falls short and its return swing ends '
-               'about 0.8 mm short of the seat, beyond the 0.75 mm a 200 V coil can hold: '
-               'the miss is not caught and every later event starts in mid-stroke',
+    'rig-lqr': 'the heavier, doubly damped armature lands below 0.1 m/s only after more '
+               'than 4.5 ms at a constant preset (105 V: 0.061 m/s in 5.2 ms; 108 V: 0.14 '
+               'm/s in 4.7 ms; 115 V: 0.33 m/s in 4.4 ms): no misses, every landing at '
+               '0.18 m/s in 4.63 ms',
     'cold-lqr': 'a cold coil (resistance x0.95): the landings are harder (median 0.073-'
                 '0.075 m/s against 0.039), 79-86 % soft; the EKF has no resistance state in '
                 'the loop',
     'magnetic-lqr': 'the stiffer spring (x1.05) needs more force on the seat than the '
                     "design's equilibrium flux gives: touches are pulled off (stiffness "
                     'alone: 153 misses, all caught; inductance x1.02 alone: 68/80 soft)',
-    'warmup-lqr': 'the resistance drifts 10 % over the run: about 60 % soft',
+    'warmup-lqr': 'the resistance drifts 10 % over the run: about 66-70 % soft',
 }
 
 

@@ -42,6 +42,13 @@ _JUMP_DOWN = 0.8
 _JUMP_MARGIN = 1.3
 # the factor by which the step grows while the outcomes stay late or short
 _JUMP_GROWTH = 2.0
+# an impact faster than this (m/s) lies beyond the region where v^2 is linear
+# in the level: the first step down from it is this share of the linear
+# model's surplus (then the secant's, see EnergyLoop._descent)
+_FAR_SPEED = 0.4
+_FAR_SHARE = 0.25
+# the secant needs the two landings' v^2 this many noise deviations apart
+_SECANT_SIGMAS = 3.0
 
 #: the design model's boundary ``u_star`` (V), ``c`` (m^2/s^2 per V), the
 #: event-to-event standard deviation of ``v_c^2`` near the boundary under the
@@ -111,7 +118,7 @@ class EnergyLoop:
     """
 
     def __init__(self, calibration, v_target=0.03, supply=200.0, drift=0.05, jump=None,
-                 memory=20, v_start=0.2):
+                 memory=20, v_start=0.7):
         self.cal = calibration
         self.v_target = float(v_target)
         self.v_start = float(v_start)
@@ -136,6 +143,7 @@ class EnergyLoop:
         self.lo = self.hi = None       # (level, age) of the bracket ends
         self._short_from = None        # boundary estimate before a run of late/short events
         self._step = None
+        self._above = None             # (level, v) of the last event, if it landed on time
 
     @property
     def level(self):
@@ -156,7 +164,7 @@ class EnergyLoop:
             return {'reason': result.kind, 'level': self.level}
         self._age()
         if result.kind in ('late', 'short') or bounced_soft(result, self.v_target):
-            self.lo = (level, 0)
+            self.lo, self._above = (level, 0), None
             if self.hi is not None and self.hi[0] <= level + self.margin:
                 self.hi = None      # it landed on time there: the conditions changed
             if self.hi is not None:
@@ -174,6 +182,11 @@ class EnergyLoop:
         if self.lo is not None and self.lo[0] >= level:
             self.lo = None
         z = level - result.v ** 2 / self.cal.c                # this event's boundary
+        safe = self._descent(level, result) if self.lo is None else None
+        far = safe is not None and safe > z
+        if far:
+            z = safe
+        self._above = (level, result.v) if result.kind == 'on_time' else None
         if self._step is not None:      # back on time: remember how far the boundary moved
             # (the next jump a little further: a landing just above the boundary is
             # soft, one just below it is late)
@@ -181,14 +194,18 @@ class EnergyLoop:
             self._step = None
         p = self.p + self.q
         k = p / (p + self.r) if self.r else 1.0
-        if (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
+        if far:
+            k, p = 1.0, 0.0
+            self.p = (level - z) ** 2 + self.r     # the next landing is taken in full
+        elif (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
             # no noise: the boundary moved (a gas-force step).  Downwards not all
             # the way: v^2 = c (u - u*) overstates a large surplus a little, and
             # a level short of the boundary lands late where one above lands hard
             k = max(k, 1.0 if z > self.u_star else _JUMP_DOWN)
             p = k * self.r / (1.0 - k) if k < 1.0 else 0.0
         self.u_star += k * (z - self.u_star)
-        self.p = (1.0 - k) * p
+        if not far:
+            self.p = (1.0 - k) * p
         if self.lo is not None and self.level <= self.lo[0]:
             if self.lo[0] - self.level > self.jump:
                 self.lo = None      # far below what landed late: the conditions changed
@@ -197,16 +214,45 @@ class EnergyLoop:
         hard = result.kind == 'bounced' or result.v > 2.0 * self.v_target
         return {'reason': 'hard' if hard else '', 'level': self.level, 'gain': k}
 
+    def _descent(self, level, result):
+        """A boundary estimate that lies above the true one, from an on-time
+        landing coming down from a harder one (None: none applies; it is used
+        where it lies above the linear model's).
+
+        Far above the boundary ``v^2`` grows faster than ``c (u - u*)``
+        (hoffmann2003, lqr: 0.011 m^2/s^2 per V at the boundary, 0.03 at
+        +40 V), and on a plant unlike the design ``c`` itself differs, so the
+        linear model can place the boundary volts or tens of volts too low,
+        where the next event falls short (on seed 000's rig a miss the
+        recovery cannot catch).  ``v^2`` is convex in the level, so the secant
+        through the last on-time landing above this one meets zero above the
+        boundary; without one, from a landing beyond ``_FAR_SPEED``, a share
+        of the linear model's surplus.  Under noise the secant needs the two
+        ``v^2`` apart by ``_SECANT_SIGMAS`` of their scatter."""
+        if result.kind != 'on_time':
+            return None
+        v = result.v
+        if self._above is not None and self._above[0] > level:
+            u1, v1 = self._above
+            dv2 = v1 * v1 - v * v
+            if dv2 > _SECANT_SIGMAS * math.sqrt(2.0) * self.cal.v2_sigma and dv2 > 0.0:
+                return level - v * v * (u1 - level) / dv2
+        if v > _FAR_SPEED:
+            return level - _FAR_SHARE * v * v / self.cal.c
+        return None
+
     def state(self):
         """JSON-ready state (for a supervisor's state file)."""
         return {'u_star': self.u_star, 'p': self.p, 'jump': self.jump, 'lo': self.lo,
-                'hi': self.hi, 'short_from': self._short_from, 'step': self._step}
+                'hi': self.hi, 'short_from': self._short_from, 'step': self._step,
+                'above': self._above}
 
     def restore(self, state):
         """Continue from :meth:`state`."""
         self.u_star, self.p, self.jump = (float(state[k]) for k in ('u_star', 'p', 'jump'))
         self.lo, self.hi = (None if state[k] is None else tuple(state[k]) for k in ('lo', 'hi'))
         self._short_from, self._step = state['short_from'], state['step']
+        self._above = None if state.get('above') is None else tuple(state['above'])
 
 
 def calibrate(run, supply, late, v_probe=0.1, seeds=0, iterations=16):
