@@ -248,9 +248,10 @@ def _event_value(tau, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, sid
 
 @njit(cache=True)
 def _event_time(mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, lo, hi, w, x):
-    """simulator.event_time of :func:`_event_value`, the same steps.  (Not
-    that function compiled: a compiled function passed as an argument, whose
-    body calls others, keeps numba from caching its caller.)"""
+    """simulator.event_time of :func:`_event_value`, the same steps.  A mirror,
+    not that function compiled: a compiled function passed as an argument
+    whose body calls other compiled functions keeps numba from caching the
+    caller (numba/numba#6972), and this kernel must load from the cache."""
     f_lo = _event_value(lo, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, w, x)
     f_hi = _event_value(hi, mode, model, p, s0, u_l, u_u, opening, gas_peak, seat, side, w, x)
     if not (math.isfinite(f_lo) and math.isfinite(f_hi)) or f_lo * f_hi > 0.0:
