@@ -168,6 +168,11 @@ elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: ha
   # the loop's thread alone at SCHED_FIFO 50, below the guard's 60 (the guard must
   # preempt a stalled loop): the other processes never preempt a sample
   loop_args=(--ros-args -p "controller:=$controller" -p "model:=$model" "${timing[@]}" -p priority:=50)
+  # on two CPUs or more the loop's thread keeps the last one and the fake device
+  # the first, so neither waits for the other (the rest go where the scheduler puts them)
+  cpus=$(nproc); loop_cpu=-1; fake_cpu=-1
+  if [ "$cpus" -ge 2 ]; then loop_cpu=$((cpus - 1)); fake_cpu=0; fi
+  loop_args+=(-p "cpu:=$loop_cpu")
   if [ $realtime = true ]; then
     start loop emv_controller realtime_loop "${loop_args[@]}" -p hardware:=simulator \
       -p "sensor_noise:=$noise" "${plant_args[@]}"
@@ -185,7 +190,7 @@ elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: ha
       start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
         --step "$(awk -v t="$sample_time" 'BEGIN { s = t / 2; print (s > 1e-4 ? 1e-4 : (s < 5e-5 ? 5e-5 : s)) }')" \
         --poll "$(awk -v t="$sample_time" 'BEGIN { print (t / 2 < 3e-4 ? t / 2 : 3e-4) }')" \
-        --summary "$fake_summary" --priority 50 \
+        --summary "$fake_summary" --priority 50 --cpu "$fake_cpu" \
         --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
       for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
       # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes

@@ -2,8 +2,12 @@
 synthetic clock: no timing of this machine is asserted."""
 
 import math
+import os
+import threading
 
-from emv_plant.realtime import PARTS, Deadlines, run_loop
+import pytest
+
+from emv_plant.realtime import PARTS, Deadlines, pin_to_cpu, run_loop
 
 
 TICK = 1e-7     # s each reading of the clock takes (a busy-wait moves on)
@@ -75,3 +79,21 @@ def test_a_sample_that_ends_within_its_period_is_not_missed():
     _, starts, d = loop(lambda k: 0.99e-4, 10)
     assert d.missed == 0 and d.skipped == 0
     assert math.isclose(starts[-1] - starts[0], 9e-4, rel_tol=0.011)
+
+
+def test_pin_to_cpu_moves_only_the_calling_thread_and_refuses_a_missing_cpu():
+    before = os.sched_getaffinity(0)
+    cpu = max(before)
+    seen = []
+
+    def pinned():
+        pin_to_cpu(cpu)
+        seen.append(os.sched_getaffinity(0))
+    t = threading.Thread(target=pinned)
+    t.start()
+    t.join()
+    assert seen == [{cpu}] and os.sched_getaffinity(0) == before
+    pin_to_cpu(-1)                            # leaves it
+    assert os.sched_getaffinity(0) == before
+    with pytest.raises(ValueError, match='this machine has CPUs'):
+        pin_to_cpu(os.cpu_count())

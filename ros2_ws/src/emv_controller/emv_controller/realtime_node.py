@@ -59,7 +59,7 @@ from emv_controller.sample_publisher import SampleChannel
 from emv_plant.hardware import HARDWARE
 from emv_plant.heartbeat import GuardLost, Link
 from emv_plant.plant import Rejected as HardwareRejected
-from emv_plant.realtime import SPIN, Deadlines, LoopStats, run_loop
+from emv_plant.realtime import SPIN, Deadlines, LoopStats, pin_to_cpu, run_loop
 
 __all__ = ['LOOP_PARAMETERS', 'RealtimeLoopNode', 'main']
 
@@ -71,6 +71,10 @@ LOOP_PARAMETERS = (
     Spec('priority', 0, 'integer in [0, 99]', lambda x: type(x) is int and 0 <= x <= 99,
          'SCHED_FIFO priority of the loop thread (0: leave every thread as it is); the '
          'executor and the record publisher run one below it'),
+    Spec('cpu', -1, 'integer in [-1, CPUs - 1]',
+         lambda x: type(x) is int and -1 <= x < os.cpu_count(),
+         'the CPU the loop thread runs on (-1: any): apart from the fake device and the '
+         'other processes, which the scheduler moves between the CPUs'),
     Spec('publish_samples', True, 'true | false', one_of(True, False),
          'publish measurement and voltage command (and truth) every sample; false: only '
          'event records leave the loop (they hold every sample of an event)'),
@@ -228,6 +232,10 @@ class RealtimeLoopNode(Node):
     def _run(self):
         sys.setswitchinterval(_SWITCH_INTERVAL)
         self._realtime('loop thread', self.params['priority'])
+        try:
+            pin_to_cpu(self.params['cpu'])
+        except (OSError, ValueError) as err:
+            self.get_logger().warning(f"loop thread not on CPU {self.params['cpu']}: {err}")
         try:
             run_loop(self._read, self._update, self._write, self._publish, self.deadlines,
                      self._stop.is_set, stats=self.stats)

@@ -52,7 +52,7 @@ from emv_plant.calibration import load_calibration
 from emv_plant.driver import PARAMETERS
 from emv_plant.iio import device_path
 from emv_plant.models import MODELS, make_model
-from emv_plant.realtime import Timing, precise_sleep
+from emv_plant.realtime import Timing, pin_to_cpu, precise_sleep
 from emv_plant.simulator import Simulator
 from emv_plant.sysfs import Attribute, under
 
@@ -338,6 +338,8 @@ def main(argv=None):
     ap.add_argument('--priority', type=int, default=0,
                     help='SCHED_FIFO priority (0: leave it): the physics, which on a rig '
                     'never waits for the CPU')
+    ap.add_argument('--cpu', type=int, default=-1,
+                    help='the CPU it runs on (-1: any), apart from the real-time loop')
     a = ap.parse_args(argv)
     try:
         cal = load_calibration(a.calibration)
@@ -356,6 +358,10 @@ def main(argv=None):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.priority))
         except OSError as err:
             print(f'fake_device: not at SCHED_FIFO {a.priority}: {err}', file=sys.stderr)
+    try:
+        pin_to_cpu(a.cpu)
+    except (OSError, ValueError) as err:
+        print(f'fake_device: not on CPU {a.cpu}: {err}', file=sys.stderr)
     pause = a.poll
     precise_sleep()    # a pause as asked, not 50 us more
     while not stop:

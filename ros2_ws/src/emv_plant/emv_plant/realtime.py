@@ -17,10 +17,12 @@ time of each part of a sample (read, update, write, publish).
 
 import ctypes
 import math
+import os
 import time
 from collections import Counter
 
-__all__ = ['Deadlines', 'LoopStats', 'PARTS', 'Timing', 'precise_sleep', 'run_loop']
+__all__ = ['Deadlines', 'LoopStats', 'PARTS', 'Timing', 'pin_to_cpu', 'precise_sleep',
+           'run_loop']
 
 #: the parts of one sample, in order
 PARTS = ('read', 'update', 'write', 'publish')
@@ -39,6 +41,17 @@ def precise_sleep():
         return ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+def pin_to_cpu(cpu):
+    """Run the calling thread on CPU ``cpu`` only (Linux affinity; -1: leave it).
+    Raises ``OSError`` (or ``ValueError`` for a CPU this machine does not
+    have) when it cannot."""
+    if cpu < 0:
+        return
+    if cpu >= os.cpu_count():
+        raise ValueError(f'CPU {cpu}: this machine has CPUs 0-{os.cpu_count() - 1}')
+    os.sched_setaffinity(0, {cpu})     # pid 0: the calling thread
 
 
 class Timing:
