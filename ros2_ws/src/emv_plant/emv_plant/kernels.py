@@ -352,23 +352,22 @@ def _substep(model, p, s, u_l, u_u, gas_peak, t, h, flags, contacts, restitution
     return False
 
 
-_SIGNATURES = [types.int64(types.int64, types.float64[::1], types.UniTuple(types.float64, n),
-                           types.float64[::1], types.float64, types.float64, types.float64,
-                           types.float64, types.float64, types.float64, types.float64,
-                           types.float64, types.int64[::1], types.float64[:, ::1])
-               for n in (4, 6)]
+_SIGNATURES = [types.UniTuple(types.int64, 4)(
+    types.int64, types.float64[::1], types.UniTuple(types.float64, n), types.float64[::1],
+    types.float64, types.float64, types.boolean, types.float64, types.int64, types.float64,
+    types.float64, types.float64, types.float64, types.float64, types.float64[:, ::1])
+    for n in (4, 6)]
 
 
 @njit(_SIGNATURES, cache=True)
-def _sample(model, p, state, out, u_l, u_u, gas_peak, t0, sample_time, rate_step,
-            restitution, min_bounce, flags, contacts):
+def _sample(model, p, state, out, u_l, u_u, opening, gas_peak, seat, t0, sample_time,
+            rate_step, restitution, min_bounce, contacts):
     """Simulator.step's explicit path, seat events included.
 
-    ``flags`` holds the seat and opening on entry and after the sample, and
-    the impacts written to ``contacts``.  Writes the end state into ``out``
-    and returns the substeps taken, or 0 if the sample must be done by the
-    Python path (a stiff sample for Radau, or one it would raise on; ``out``
-    and ``flags`` are then garbage).
+    Writes the end state into ``out`` and the impacts into ``contacts``;
+    returns ``(substeps taken, seat, opening, impacts)`` after the sample, or
+    0 substeps if the sample must be done by the Python path (a stiff sample
+    for Radau, or one it would raise on; ``out`` is then garbage).
     """
     n = len(state)
     s = out
@@ -376,19 +375,20 @@ def _sample(model, p, state, out, u_l, u_u, gas_peak, t0, sample_time, rate_step
         s[j] = state[j]
     x = sample_time * _rate(model, p, s) / rate_step
     if not x <= _MAX_SUBSTEPS:       # also NaN / inf: Python handles (or raises)
-        return 0
+        return 0, seat, 0, 0
     n_sub = max(math.ceil(x), 1)
     h = sample_time / n_sub
-    flags[2] = 0
+    flags = np.empty(3, dtype=np.int64)       # seat, opening, impacts
+    flags[0], flags[1], flags[2] = seat, opening, 0
     w = np.empty((5, n))
     s0, xs = np.empty(n), np.empty(n)
     for k in range(n_sub):
         if not _substep(model, p, s, u_l, u_u, gas_peak, t0 + k * h, h, flags, contacts,
                         restitution, min_bounce, w, s0, xs):
-            return 0
+            return 0, seat, 0, 0
     if not _rate(model, p, s) * h < _RK4_STABLE:
-        return 0
-    return n_sub
+        return 0, seat, 0, 0
+    return n_sub, flags[0], flags[1], flags[2]
 
 
 class SampleKernel:
@@ -404,12 +404,10 @@ class SampleKernel:
         self._params = self._parameters(model)
         self._p = np.array(self._params, dtype=np.float64)
         self._out = np.empty(len(model.state_names))
-        self._flags = np.zeros(3, dtype=np.int64)        # seat, opening, impacts
         self._contacts = np.empty((_MAX_CONTACTS, 3))    # t, v, seat of each impact
         # warm-up (loads the signatures' machine code, any later call is a sample's)
-        self._flags[0] = 1
         _sample(self._id, self._p, tuple(model.seated_state(1, 0.0)), self._out, 0.0, 0.0,
-                0.0, 0.0, 1.0e-4, 0.1, 0.0, 1.0e-3, self._flags, self._contacts)
+                False, 0.0, 1, 0.0, 1.0e-4, 0.1, 0.0, 1.0e-3, self._contacts)
 
     def _parameters(self, model):
         return self._spec(model) + (1.0 / model.fastest_time_constant,)
@@ -426,14 +424,14 @@ class SampleKernel:
         if params != self._params:
             self._params = params
             self._p[:] = params
-        flags = self._flags
-        flags[0], flags[1] = sim.seat, sim.opening
-        n_sub = _sample(self._id, self._p, tuple(sim.state), self._out, u_l, u_u,
-                        sim.gas_force_peak, sim.n * sim.sample_time, sim.sample_time,
-                        sim.rate_step, sim.restitution, sim.min_bounce_velocity, flags,
-                        self._contacts)
+        n_sub, seat, opening, impacts = _sample(
+            self._id, self._p, tuple(sim.state), self._out, u_l, u_u, sim.opening,
+            sim.gas_force_peak, sim.seat, sim.n * sim.sample_time, sim.sample_time,
+            sim.rate_step, sim.restitution, sim.min_bounce_velocity, self._contacts)
         if not n_sub:
             return 0, ()
         sim.state = self._out.tolist()
-        sim.seat, sim.opening = int(flags[0]), bool(flags[1])
-        return n_sub, [(t, v, int(seat)) for t, v, seat in self._contacts[:flags[2]].tolist()]
+        sim.seat, sim.opening = seat, opening != 0
+        if not impacts:
+            return n_sub, ()
+        return n_sub, [(t, v, int(side)) for t, v, side in self._contacts[:impacts].tolist()]

@@ -205,7 +205,7 @@ class Simulator:
             if n_sub:
                 self.substeps_taken += n_sub
                 self._finish_sample()
-                return [Contact(*c) for c in impacts]
+                return [Contact(*c) for c in impacts] if impacts else []
         t0 = self.n * self.sample_time
         n_sub = self.substeps()
         contacts = []
