@@ -20,7 +20,11 @@ weight.  A late landing or a miss without contact says ``u* > u``: the
 level steps above ``u`` by a jump that doubles while the outcomes stay
 short; the next run's first jump is 1.3 times how far the boundary moved in
 the last one (a gas-force step moves it by about 1.1 V per N on
-hoffmann2003).  A contact that did not hold is too much energy when it was
+hoffmann2003).  The first level lands hard, so that a plant needing more
+energy than the design still lands; far above the boundary ``v^2`` grows
+faster than linearly, so the steps down from there follow the secant
+through the last two on-time landings, whose zero lies above the boundary
+(:meth:`EnergyLoop._descent`).  A contact that did not hold is too much energy when it was
 hard, and too little flux, so more energy, near the target speed.
 
 :func:`calibrate` finds ``u*`` and ``c`` on the design model by simulation
@@ -108,7 +112,9 @@ class EnergyLoop:
         Standard deviation (V per event) of the boundary's random walk: how
         fast conditions may change (a gas force growing, a coil warming).
     v_start : float
-        Impact velocity (m/s) of the first level on the design model.
+        Impact velocity (m/s) of the first level on the design model by the
+        linear model (0.7: 1.17 m/s in fact on hoffmann2003, and a landing
+        on seed 000's heavier, more damped rig).
     jump : float, optional
         First step (V) above a late or short event's level without a bracket;
         default four times the target's margin ``v_target^2 / c``.  It becomes
@@ -183,8 +189,8 @@ class EnergyLoop:
             self.lo = None
         z = level - result.v ** 2 / self.cal.c                # this event's boundary
         safe = self._descent(level, result) if self.lo is None else None
-        far = safe is not None and safe > z
-        if far:
+        descent = safe is not None and safe > z
+        if descent:
             z = safe
         self._above = (level, result.v) if result.kind == 'on_time' else None
         if self._step is not None:      # back on time: remember how far the boundary moved
@@ -194,7 +200,7 @@ class EnergyLoop:
             self._step = None
         p = self.p + self.q
         k = p / (p + self.r) if self.r else 1.0
-        if far:
+        if descent:
             k, p = 1.0, 0.0
             self.p = (level - z) ** 2 + self.r     # the next landing is taken in full
         elif (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
@@ -204,7 +210,7 @@ class EnergyLoop:
             k = max(k, 1.0 if z > self.u_star else _JUMP_DOWN)
             p = k * self.r / (1.0 - k) if k < 1.0 else 0.0
         self.u_star += k * (z - self.u_star)
-        if not far:
+        if not descent:
             self.p = (1.0 - k) * p
         if self.lo is not None and self.level <= self.lo[0]:
             if self.lo[0] - self.level > self.jump:
