@@ -43,6 +43,9 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
     listener.create_subscription(Float64MultiArray, EVENT_RECORD.topic,
                                  records.append, EMV_QOS)
     metrics = listener.create_publisher(Float64MultiArray, CYCLE_METRICS.topic, EMV_QOS)
+    # made now, so that discovery has matched it to the live node before it
+    # publishes (one made just before publishing lost its message under load)
+    malformed = listener.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS)
     nodes = [live, listener,
              PlantNode(context=ros_context),
              ControllerNode(context=ros_context, parameter_overrides=[
@@ -58,7 +61,8 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
         bad = wire.pack(EVENT_RECORD, *records[0])
         bad.layout.dim[1].label = 'k,n,t'
         time.sleep(0.01)                     # not skipped: 1 ms after the last event at most
-        listener.create_publisher(Float64MultiArray, EVENT_RECORD.topic, EMV_QOS).publish(bad)
+        spin_until(ex, lambda: malformed.get_subscription_count() >= 2)   # live, listener
+        malformed.publish(bad)
         rows = sum(len(r) for _, r in records)
         spin_until(ex, lambda: live.rejected == 1 and
                    len(client.messages['/live/samples']) == rows and
