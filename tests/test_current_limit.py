@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from emv_controller.base import CurrentLimit, limit_current
+from emv_controller.base import CurrentLimit, hold_voltage, limit_current
 from emv_plant.models import make_model
 from emv_plant.parameters import check
 from emv_plant.plant import Plant
@@ -22,15 +22,20 @@ def test_the_flux_one_sample_on_stays_within_the_fluxes_of_the_limit():
         R * 19.9 + (phi(20.0) - phi(19.9)) / T)                          # up to the limit's flux
     assert limit_current(model, -1e5, 19.9, gap, T, 20.0) == pytest.approx(
         R * 19.9 + (phi(-20.0) - phi(19.9)) / T)                         # down to minus it
-    assert limit_current(model, 1e5, 25.0, gap, T, 20.0) == pytest.approx(R * 20.0)
-    assert limit_current(model, -1e5, -25.0, gap, T, 20.0) == pytest.approx(-R * 20.0)
+    # beyond the limit (a gap that opened under its flux): back to its flux
+    assert limit_current(model, 1e5, 25.0, gap, T, 20.0) == pytest.approx(
+        R * 25.0 + (phi(20.0) - phi(25.0)) / T)
+    assert limit_current(model, -1e5, -25.0, gap, T, 20.0) == pytest.approx(
+        R * -25.0 + (phi(-20.0) - phi(-25.0)) / T)
 
 
-def _pull(state, coil, limited, samples=5000, sign=1.0):
+def _pull(state, coil, limited, samples=5000, sign=1.0, hold=0.0):
     """0.5 s of full supply (``sign`` -1: reversed) on ``coil`` (0 lower, 1
-    upper), the other off: the peak current (in the supply's direction), the
-    samples whose voltage the limit changed, the seat."""
-    plant = Plant(check({'model': 'peterson2006', 'sample_time': 1e-4, 'initial_state': state}))
+    upper), the other off, from a seat held at ``hold`` V: the peak current
+    (in the supply's direction), the samples whose voltage the limit changed,
+    the seat."""
+    plant = Plant(check({'model': 'peterson2006', 'sample_time': 1e-4, 'initial_state': state,
+                         'initial_hold_voltage': hold}))
     model, supply = plant.model, plant.model.default_supply
     limit = CurrentLimit(model, 1e-4, supply, _I_MAX)
     peak, lowered = 0.0, 0
@@ -64,6 +69,18 @@ def test_a_reversed_supply_stops_at_minus_the_limit():
     negative trip unlimited, held within the limit."""
     assert _pull('closed', 1, limited=False, sign=-1.0)[0] > _TRIP
     peak, lowered, _ = _pull('closed', 1, limited=True, sign=-1.0)
+    assert lowered and peak < _TRIP
+
+
+def test_a_reversed_drive_on_a_held_seat_stays_below_the_trip_as_the_gap_opens():
+    """The release of a held seat with the demagnetising drive held on (as
+    on the fake device after a caught miss): the flux passes zero as the
+    armature leaves, and at the limit's flux the opening gap raised the
+    current sample after sample, to 24.3 A, past the trip, while the limit
+    held that flux.  Brought back to the limit's flux, it stays below."""
+    hold = hold_voltage(make_model('peterson2006'))
+    assert _pull('closed', 1, limited=False, sign=-1.0, hold=hold)[0] > _TRIP
+    peak, lowered, _ = _pull('closed', 1, limited=True, sign=-1.0, hold=hold)
     assert lowered and peak < _TRIP
 
 

@@ -88,12 +88,14 @@ def limit_current(model, u, i, gap, sample_time, i_max):
     current stops there while the gap holds.  A demagnetising voltage held a
     sample too long drives the current negative, an attracting one past a
     trip; a gap that opens within the sample raises the current at a held
-    flux, so ``i_max`` leaves a margin below a trip."""
+    flux, so ``i_max`` leaves a margin below a trip.  A current already
+    beyond ``i_max`` (the gap opened under a flux held at the limit) is
+    brought back to it: holding its flux instead let the current climb with
+    the gap, sample after sample, past the trip (tests/test_current_limit.py)."""
     g = max(gap, 0.0)
     phi_max = model.flux_from_current(i_max, g)
-    a = min(abs(i), i_max)
-    phi = math.copysign(model.flux_from_current(a, g), i)
-    drop = model.coil_resistance() * math.copysign(a, i)
+    phi = math.copysign(model.flux_from_current(abs(i), g), i)
+    drop = model.coil_resistance() * i
     return min(max(u, drop - (phi_max + phi) / sample_time), drop + (phi_max - phi) / sample_time)
 
 
