@@ -13,6 +13,7 @@ import sys
 
 import pytest
 
+from emv_plant import kernels, simulator
 from emv_plant.models import make_model
 from emv_plant.simulator import Simulator
 
@@ -162,3 +163,12 @@ def test_missing_numba_fails_only_when_compiled_is_asked_for(monkeypatch):
     Simulator(model, 1e-4, compiled=False).step(110.0, 0.0)
     with pytest.raises(ImportError, match='needs numba'):
         Simulator(model, 1e-4, compiled=True)
+
+
+def test_the_kernels_mirrored_constants_are_the_simulators():
+    """The kernel keeps its own copies of the simulator's limits and event
+    tolerances (numba's cache does not notice a change in another module's
+    globals): they must stay equal."""
+    for name in ('_MAX_SUBSTEPS', '_RK4_STABLE', '_MAX_EVENTS', '_XTOL', '_RTOL',
+                 '_MAX_HALVINGS'):
+        assert getattr(kernels, name) == getattr(simulator, name), name

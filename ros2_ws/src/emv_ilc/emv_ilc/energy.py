@@ -201,17 +201,17 @@ class EnergyLoop:
         p = self.p + self.q
         k = p / (p + self.r) if self.r else 1.0
         if descent:
-            k, p = 1.0, 0.0
-            self.p = (level - z) ** 2 + self.r     # the next landing is taken in full
-        elif (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
-            # no noise: the boundary moved (a gas-force step).  Downwards not all
-            # the way: v^2 = c (u - u*) overstates a large surplus a little, and
-            # a level short of the boundary lands late where one above lands hard
-            k = max(k, 1.0 if z > self.u_star else _JUMP_DOWN)
-            p = k * self.r / (1.0 - k) if k < 1.0 else 0.0
+            k, p_next = 1.0, (level - z) ** 2 + self.r     # the next landing in full
+        else:
+            if (z - self.u_star) ** 2 > _JUMP_SIGMAS ** 2 * (p + self.r):
+                # no noise: the boundary moved (a gas-force step).  Downwards not all
+                # the way: v^2 = c (u - u*) overstates a large surplus a little, and
+                # a level short of the boundary lands late where one above lands hard
+                k = max(k, 1.0 if z > self.u_star else _JUMP_DOWN)
+                p = k * self.r / (1.0 - k) if k < 1.0 else 0.0
+            p_next = (1.0 - k) * p
         self.u_star += k * (z - self.u_star)
-        if not descent:
-            self.p = (1.0 - k) * p
+        self.p = p_next
         if self.lo is not None and self.level <= self.lo[0]:
             if self.lo[0] - self.level > self.jump:
                 self.lo = None      # far below what landed late: the conditions changed

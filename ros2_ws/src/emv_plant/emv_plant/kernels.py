@@ -24,7 +24,8 @@ always Python's Radau).
 
 Equality: each ``_*_rhs`` and ``_chung_rate`` below repeats its model's
 ``derivatives`` / ``stiffness_rate``, and :func:`_event_time` the
-simulator's ``event_time``, with the same operations in the same order (``min`` / ``max`` spelled out with Python's NaN semantics).  numba
+simulator's ``event_time``, with the same operations in the same order
+(``min`` / ``max`` spelled out with Python's NaN semantics).  numba
 compiles without fast-math (IEEE rounding, no fused multiply-add) and calls
 the same libm ``exp``, so a compiled sample equals the Python one to the bit;
 tests/test_plant_kernels.py holds whole valve events equal.  The model's
@@ -42,7 +43,8 @@ from emv_plant.models.chung2007 import MAX_EXPONENT
 
 __all__ = ['SampleKernel']
 
-# mirrors of emv_plant.simulator's constants (it imports this module, not vice versa)
+# mirrors of emv_plant.simulator's constants (numba's cache does not notice a change
+# in another module's globals; tests/test_plant_kernels.py holds them equal)
 _MAX_SUBSTEPS = 32
 _RK4_STABLE = 2.5
 _MAX_EVENTS = 1000
@@ -225,6 +227,14 @@ _MAX_CONTACTS = 16
 
 
 @njit(cache=True)
+def _finite(s):
+    for v in s:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _restarted(model, p, s0, u_l, u_u, opening, gas_peak, seated, tau, w, x):
     """The substep's interpolant (simulator.rk4_step from ``s0`` over ``tau``) into ``x``."""
     for j in range(len(s0)):
@@ -293,9 +303,8 @@ def _substep(model, p, s, u_l, u_u, gas_peak, t, h, flags, contacts, restitution
         for j in range(n):
             s0[j] = s[j]
         _rk4_substep(model, p, s, u_l, u_u, opening, gas_peak, seat != 0, h, w)
-        for j in range(n):
-            if not math.isfinite(s[j]):
-                return False
+        if not _finite(s):
+            return False
         if seat != 0:
             _derivatives(model, p, s, u_l, u_u, opening, gas_peak, False, w[0])
             if -seat * w[0][1] <= 0.0:
@@ -322,10 +331,7 @@ def _substep(model, p, s, u_l, u_u, gas_peak, t, h, flags, contacts, restitution
                 # a hop shorter than a substep: it stays (as the Python path)
                 flags[0], flags[1] = side, 0
                 _restarted(model, p, s0, u_l, u_u, False, gas_peak, True, h, w, s)
-                for j in range(n):
-                    if not math.isfinite(s[j]):
-                        return False
-                return True
+                return _finite(s)
             lo = 0.0
             if s0[0] == side * y_seat:      # rebounded: the impact follows the apex
                 lo = _event_time(_APEX, model, p, s0, u_l, u_u, opening, gas_peak, 0, side,
