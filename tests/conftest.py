@@ -17,6 +17,14 @@ a participant an earlier test of this run left behind.  Two things give that:
   running on its domain gets 10 s to exit and is then stopped, and the test
   is reported with a warning naming what it left (such a node, alive past
   the cool-down, once met the next test on the reused id).
+* A test leaves no node behind in this process either.  A node that is
+  never destroyed keeps its context's DDS participant alive, and so keeps
+  announcing on the domain after ``rclpy.try_shutdown`` (the participant
+  goes with the context's last node, not with the shutdown).  No
+  environment shows it, so the claim check above cannot see it: a
+  ``run_testbench`` test on the reused id once found a plant_node whose
+  pid was pytest's own.  When a test ends, its context's nodes and every
+  node of a context already shut down are destroyed.
 
 Ctrl-C reaches the children.  A suite started in the background of a
 non-interactive shell (``cmd &``) inherits SIGINT ignored, and so would
@@ -26,8 +34,10 @@ or 1 instead of 130.  A Python handler here makes the children start with
 SIGINT at its default.
 """
 
+import gc
 import os
 import signal
+import sys
 import time
 import warnings
 
@@ -72,11 +82,23 @@ def _stop_leftovers(domain, nodeid, grace=10.0):
                   f'{grace:.0f} s after it ended (stopped now): ' + '; '.join(names))
 
 
+def _destroy_nodes(context=None):
+    """Destroy this process's nodes of ``context`` and of every context shut down."""
+    if 'rclpy' not in sys.modules:
+        return
+    from rclpy.node import Node
+    gc.collect()
+    for obj in gc.get_objects():
+        if isinstance(obj, Node) and (obj.context is context or not obj.context.ok()):
+            obj.destroy_node()          # a second destroy is a no-op
+
+
 @pytest.fixture
 def ros_domain(request):
     """A ROS_DOMAIN_ID no concurrent or recent run uses (for child processes)."""
     domain = domains.claim()
     yield domain
+    _destroy_nodes()
     _stop_leftovers(domain, request.node.nodeid)
     domains.release(domain)
 
@@ -89,7 +111,9 @@ def ros_context(ros_domain):
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
+    _destroy_nodes(ctx)
     rclpy.try_shutdown(context=ctx)
+    ctx.destroy()
 
 
 def jacobian(f, x, steps):
