@@ -73,8 +73,8 @@ LOOP_PARAMETERS = (
          'executor and the record publisher run one below it'),
     Spec('cpu', -1, 'integer in [-1, CPUs - 1]',
          lambda x: type(x) is int and -1 <= x < os.cpu_count(),
-         'the CPU the loop thread runs on (-1: any): apart from the fake device and the '
-         'other processes, which the scheduler moves between the CPUs'),
+         'the CPU the loop thread and its helpers (executor, record publisher) run on '
+         '(-1: any): apart from the fake device and the other processes'),
     Spec('publish_samples', True, 'true | false', one_of(True, False),
          'publish measurement and voltage command (and truth) every sample; false: only '
          'event records leave the loop (they hold every sample of an event)'),
@@ -149,7 +149,7 @@ class RealtimeLoopNode(Node):
         # an ordinary process preempted held the loop off for milliseconds (at
         # 10 kHz 20-25 % missed deadlines with this thread left alone, 5-12 % so)
         self._helper_priority = max(loop_p['priority'] - 1, 0)
-        self._realtime('executor thread', self._helper_priority)
+        self._helper('executor thread')
         self.get_logger().info(
             f"{loop_p['hardware']} at T = {inner_p['sample_time']} s, one loop: "
             f'{self.loop.describe()}; {"guarded" if link else "no guard"}')
@@ -229,13 +229,27 @@ class RealtimeLoopNode(Node):
             except (OSError, AttributeError) as err:
                 self.get_logger().warning(f'{what} not at SCHED_FIFO {priority}: {err}')
 
-    def _run(self):
-        sys.setswitchinterval(_SWITCH_INTERVAL)
-        self._realtime('loop thread', self.params['priority'])
+    def _pin(self, what):
+        """The calling thread on the loop's CPU (``cpu``; -1: left as it is)."""
         try:
             pin_to_cpu(self.params['cpu'])
         except (OSError, ValueError) as err:
-            self.get_logger().warning(f"loop thread not on CPU {self.params['cpu']}: {err}")
+            self.get_logger().warning(f"{what} not on CPU {self.params['cpu']}: {err}")
+
+    def _helper(self, what):
+        """A thread that takes the GIL beside the loop: just below it, on its CPU.
+
+        On another CPU a higher-priority process (the fake device at the loop's
+        priority) preempts it while it holds the GIL, and the loop waits for it;
+        on the loop's CPU the loop preempts it, and it hands the GIL back at once.
+        """
+        self._realtime(what, self._helper_priority)
+        self._pin(what)
+
+    def _run(self):
+        sys.setswitchinterval(_SWITCH_INTERVAL)
+        self._realtime('loop thread', self.params['priority'])
+        self._pin('loop thread')
         try:
             run_loop(self._read, self._update, self._write, self._publish, self.deadlines,
                      self._stop.is_set, stats=self.stats)
@@ -250,7 +264,7 @@ class RealtimeLoopNode(Node):
     # -- the publisher thread ---------------------------------------------------
 
     def _publish_loop(self):
-        self._realtime('record publisher', self._helper_priority)
+        self._helper('record publisher')
         logger = self.get_logger()
         while (item := self._records.get()) is not None:     # None: the loop has ended
             rec, line, lines = item

@@ -1,4 +1,4 @@
-"""Per-cycle figures of a valve event (pure Python).
+"""Per-cycle figures of a valve event.
 
 From the event record of the controller (wire coordinates), the plant's
 contacts (/emv/plant_contact) and the instant the armature left its seat
@@ -9,6 +9,8 @@ leaving instant from the measured seat.
 
 import bisect
 import math
+
+import numpy
 
 from emv_common.schema import CYCLE_METRICS, EVENT_RECORD
 from emv_controller.base import LANDED_GAP
@@ -65,9 +67,13 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
     seat at the acceleration of its last step (constant acceleration over
     the remaining distance).  ``bound`` is how far that can be off: the
     change of the velocity step over the last samples (what a constant
-    acceleration does not follow).  Where it exceeds :data:`IMPACT_TOLERANCE`
-    and :data:`IMPACT_SHARE` of the velocity, the sample period is too coarse
-    for an honest figure: ``v`` is None (unknown), never a guess.
+    acceleration does not follow), or how far the figure lies from the speed
+    the last three positions give (:func:`_position_speed`), whichever is
+    larger.  Where it exceeds :data:`IMPACT_TOLERANCE` and
+    :data:`IMPACT_SHARE` of the velocity, the samples cannot tell the impact
+    honestly: ``v`` is None (unknown), never a guess.  (Without the position
+    check, the estimates of a 10 kHz loop on the fake device were 15-70 % off
+    its true impacts: measurements a varying part of a sample old.)
     """
     event = int(header[H.i_event])
     dt = sample_time or (rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0)
@@ -111,9 +117,21 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
             # lies between 0 and the last speed, nearer than the samples can tell
             return [(rows[k][S.i_t], None, event, max(abs(speed), bound))]
         v = event * math.sqrt(reach)
+        seen = _position_speed(rows, k, event, y_seat)
+        bound = max(bound, abs(v) if seen is None else abs(abs(v) - seen))
         honest = bound <= max(IMPACT_TOLERANCE, IMPACT_SHARE * abs(v))
         return [(rows[k][S.i_t], v if honest else None, event, bound)]
     return []
+
+
+def _position_speed(rows, k, event, y_seat):
+    """Speed (m/s) at the seat of the constant-acceleration path through the
+    last three positions before sample ``k`` (at their stamps), or None when
+    that path does not reach the seat heading for it."""
+    t = [rows[j][S.i_t] - rows[k - 1][S.i_t] for j in range(k - 3, k)]
+    c2, c1, c0 = numpy.polyfit(t, [event * rows[j][S.i_y] for j in range(k - 3, k)], 2)
+    reach = c1 * c1 + 4.0 * c2 * max(y_seat - c0, 0.0)       # v(0)^2 + 2 a left
+    return math.sqrt(reach) if c1 > 0.0 and reach > 0.0 else None
 
 
 def event_metrics(header, rows, sample_time, contacts=(), t_leave=None, gas_force_peak=0.0):
