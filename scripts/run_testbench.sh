@@ -188,7 +188,7 @@ elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: ha
       fi
       fake_summary=$out/device.json
       start fake emv_plant fake_device --root "$sysfs_root" --model "$model" --direction-lines 0 1 \
-        --step "$(awk -v t="$sample_time" 'BEGIN { s = t / 2; print (s > 1e-4 ? 1e-4 : (s < 5e-5 ? 5e-5 : s)) }')" \
+        --step "$(awk -v t="$sample_time" 'BEGIN { s = t; print (s > 1e-4 ? 1e-4 : (s < 5e-5 ? 5e-5 : s)) }')" \
         --poll "$(awk -v t="$sample_time" 'BEGIN { print (t / 2 < 3e-4 ? t / 2 : 3e-4) }')" \
         --summary "$fake_summary" --priority 50 --cpu "$fake_cpu" \
         --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"

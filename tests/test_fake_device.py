@@ -46,15 +46,32 @@ def test_a_command_acts_from_the_next_step_boundary(device):
     dev.poll(0.0)
     ref = Simulator(make_model('hoffmann2003'), STEP, 'closed', compiled=True)
     ref.state = dev.model.seated_state(1, 0.5 * supply)
-    assert dev.sim.state == ref.state
+    assert dev.shown == ref.state
     _command(dev, 0.3, 0.0)        # written inside step 0: acts from step 1
     dev.poll(1.0 * STEP + 1e-9)
     ref.step(0.0, 0.5 * supply)
-    assert dev.sim.state == ref.state
+    assert dev.shown == ref.state
     dev.poll(2.0 * STEP + 1e-9)
     ref.step(0.3 * supply, 0.0)
-    assert dev.sim.state == ref.state and dev.sim.n == 2
+    assert dev.shown == ref.state
+    # the step from boundary 2 is integrated ahead: its state is shown at boundary 3
     assert dev.next_boundary() == pytest.approx(3.0 * STEP)
+    dev.poll(3.0 * STEP - 1e-9)    # woke early: nothing is shown before its boundary
+    assert dev.shown == ref.state
+
+
+def test_the_adc_shows_a_boundary_s_state_before_it_reads_the_files(device, monkeypatch):
+    """The conversion comes first at a boundary: the files change as the
+    boundary passes, not one integration (and the PWM reads) later."""
+    dev = device
+    _command(dev, 0.0, 0.5)
+    dev.poll(0.0)
+    order = []
+    monkeypatch.setattr(dev, 'write_adc', lambda state: order.append('adc'))
+    monkeypatch.setattr(dev.sim, 'step', lambda *u: order.append('step') or [])
+    monkeypatch.setattr(dev, '_take_changes', lambda: order.append('files') or False)
+    dev.poll(STEP + 1e-9)
+    assert order == ['adc', 'files', 'step']
 
 
 def test_an_iteration_reads_the_files_only_after_the_driver_wrote_one(device, monkeypatch):

@@ -13,12 +13,13 @@ the real-time instant, ns, taken after it read the file: the write came
 before it), and a JSON summary at exit (SIGINT / SIGTERM).
 
 It runs like a rig whose PWM and ADC share one clock: it wakes at every
-boundary of its integration step (``--step``; the PWM period, 50 us, for a
-10 kHz loop), integrates the step just ended under the voltages latched at
-its start, latches the duties and directions the files hold now (a PWM takes
+boundary of its integration step (``--step``; run_testbench gives the
+loop's sample time, at least 50 us), writes the ADC of the state at the
+boundary (a conversion triggered by the PWM period: a reading is 0 to one
+step old), latches the duties and directions the files hold now (a PWM takes
 a new duty at the start of its period: a command acts 0 to one step after
-it is written) and writes the ADC of the state at the boundary (a
-conversion triggered by the PWM period: a reading is 0 to one step old).  It
+it is written) and integrates the step that starts there under them, ahead
+of its boundary.  It
 reads the files again only after the driver wrote one (inotify on the tree's
 folders).
 Before this it polled: a measurement up to a poll old and a command acting
@@ -156,7 +157,7 @@ class FakeDevice:
             self._watch(folder)
         self._u = (0.0, 0.0)    # the coil voltages latched at the last step boundary
         self._applied = None    # voltages() as the files held at the last change
-        self._last_state = None
+        self.shown = None        #: the state the ADC files show (at the last boundary)
         # the compiled kernel loads (or compiles) now, not in the first sample
         Simulator(self.model, step, initial_state, compiled=True)
         seat = 1 if initial_state == 'closed' else -1
@@ -230,9 +231,9 @@ class FakeDevice:
 
     def write_adc(self, state):
         """Write the raw ADC files of what the sensors read of model ``state``."""
-        if state == self._last_state:
+        if state == self.shown:
             return              # (a held seat: the same values)
-        self._last_state = list(state)
+        self.shown = list(state)
         m = self.model
         i_l, i_u = m.currents(state)
         phi_l, phi_u = m.fluxes(state)
@@ -250,15 +251,25 @@ class FakeDevice:
                 self._raw[name] = raw
 
     def poll(self, now):
-        """One iteration at ``now`` (s, monotonic), just after a step boundary:
-        the steps due are integrated with the voltages latched at the last
-        boundary, what the files apply now is latched for the next step (a PWM
-        takes a new duty at the start of its period), and the ADC shows the
-        state at this boundary (a conversion triggered by the PWM period)."""
+        """One iteration at ``now`` (s, monotonic), just after a step boundary.
+
+        First the ADC shows the state at this boundary (a conversion triggered
+        by the PWM period), integrated in the iteration before, so the files
+        change as the boundary passes, not one integration later; then what
+        the files apply now is latched for the step that starts here (a PWM
+        takes a new duty at the start of its period) and that step is
+        integrated ahead.  (Integrating first and writing after, the ADC
+        lagged its boundary by 35 us p50 and, at a 50 us step, by 50-450 us
+        near the seat, varying from sample to sample: positions a varying part
+        of a sample old, which made the loop's impact figures wrong.)"""
         self.iterations += 1
         if self._last_poll is not None:
             self.poll_period.add(now - self._last_poll)
         self._last_poll = self._now = now
+        if self.sim is not None:
+            if not self._catch_up(now):
+                return                  # woke before the boundary
+            self.write_adc(self.sim.state)
         if self._take_changes() or self._applied is None:
             # (in flight the ADC writes alone take most of a 50 us step: the files'
             # voltages are worked out again only when the driver wrote one)
@@ -273,23 +284,34 @@ class FakeDevice:
             self.sim = Simulator(self.model, self.step, self.initial_state, compiled=True)
             self.sim.state = self.model.seated_state(seat, max(u_u if seat > 0 else u_l, 0.0))
             self.t0 = self._started_at = now
-        due = int((now - self.t0) / self.step)
-        behind = due - self.sim.n
+            self.write_adc(self.sim.state)
+        self._u = (u_l, u_u)
+        self._integrate()               # the step that starts at this boundary, ahead
+
+    def _catch_up(self, now):
+        """Integrate the steps whose boundaries passed unseen (the device fell
+        behind) so that the state ahead is this boundary's; False before it."""
+        behind = int((now - self.t0) / self.step) - self.sim.n
+        if behind < 0:
+            return False
         self.most_behind = max(self.most_behind, behind)
         if behind > _MAX_CATCH_UP:     # lost: the clock moves on without them
             self.lost_samples += behind - _MAX_CATCH_UP
             self.t0 += (behind - _MAX_CATCH_UP) * self.step
         for _ in range(min(behind, _MAX_CATCH_UP)):
-            for c in self.sim.step(*self._u):
-                self.contacts.append(c)
-                print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
-                      f't = {c.t:.6f} s, v = {c.v:+.4f} m/s', flush=True)
-        self._u = (u_l, u_u)
-        self.write_adc(self.sim.state)
+            self._integrate()
+        return True
+
+    def _integrate(self):
+        for c in self.sim.step(*self._u):
+            self.contacts.append(c)
+            print(f"fake_device: impact on {'upper' if c.seat > 0 else 'lower'} seat at "
+                  f't = {c.t:.6f} s, v = {c.v:+.4f} m/s', flush=True)
 
     def next_boundary(self):
-        """Monotonic instant (s) of the next step boundary, or None before the start."""
-        return None if self.sim is None else self.t0 + (self.sim.n + 1) * self.step
+        """Monotonic instant (s) of the next step boundary (the state integrated
+        ahead is due there), or None before the start."""
+        return None if self.sim is None else self.t0 + self.sim.n * self.step
 
     def _report_enables(self, enabled):
         if enabled != self._enabled:
@@ -304,13 +326,14 @@ class FakeDevice:
         """What happened, for the caller (JSON-serialisable)."""
         sim = self.sim
         wall = self._now - self._started_at if sim else 0.0
+        shown = sim.t - self.step if sim else 0.0    # (the last step is integrated ahead)
         poll = self.poll_period.figures()
         return {'contacts': [{'t': c.t, 'v': c.v, 'seat': c.seat} for c in self.contacts],
                 'seat': sim.seat if sim else (1 if self.initial_state == 'closed' else -1),
-                'y': sim.state[0] if sim else math.nan, 't': sim.t if sim else 0.0,
+                'y': self.shown[0] if sim else math.nan, 't': shown,
                 'iterations': self.iterations, 'step': self.step,
                 # its own real time: simulated over wall time, and how far it fell behind
-                'realtime_factor': sim.t / wall if wall > 0.0 else None,
+                'realtime_factor': shown / wall if wall > 0.0 else None,
                 'most_behind_samples': self.most_behind, 'lost_samples': self.lost_samples,
                 'poll_period_p50_s': poll['poll_period_p50_s'],
                 'poll_period_p99_s': poll['poll_period_p99_s'],
