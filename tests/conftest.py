@@ -86,11 +86,21 @@ def _destroy_nodes(context=None):
     """Destroy this process's nodes of ``context`` and of every context shut down."""
     if 'rclpy' not in sys.modules:
         return
+    from rclpy._rclpy_pybind11 import InvalidHandle
     from rclpy.node import Node
+
+    def dead(ctx):
+        try:
+            return not ctx.ok()
+        except InvalidHandle:            # destroyed already
+            return True
     gc.collect()
     for obj in gc.get_objects():
-        if isinstance(obj, Node) and (obj.context is context or not obj.context.ok()):
-            obj.destroy_node()          # a second destroy is a no-op
+        if isinstance(obj, Node) and (obj.context is context or dead(obj.context)):
+            try:
+                obj.destroy_node()
+            except InvalidHandle:        # destroyed already
+                pass
 
 
 @pytest.fixture
