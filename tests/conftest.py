@@ -23,8 +23,9 @@ a participant an earlier test of this run left behind.  Two things give that:
   goes with the context's last node, not with the shutdown).  No
   environment shows it, so the claim check above cannot see it: a
   ``run_testbench`` test on the reused id once found a plant_node whose
-  pid was pytest's own.  When a test ends, its context's nodes and every
-  node of a context already shut down are destroyed.
+  pid was pytest's own.  When a test ends, every node of a context already
+  shut down is destroyed, then that context (``ros_context`` shuts its
+  context down first).
 
 Ctrl-C reaches the children.  A suite started in the background of a
 non-interactive shell (``cmd &``) inherits SIGINT ignored, and so would
@@ -82,8 +83,8 @@ def _stop_leftovers(domain, nodeid, grace=10.0):
                   f'{grace:.0f} s after it ended (stopped now): ' + '; '.join(names))
 
 
-def _destroy_nodes(context=None):
-    """Destroy this process's nodes of ``context`` and of every context shut down."""
+def _destroy_nodes():
+    """Destroy this process's nodes whose context was shut down, then those contexts."""
     if 'rclpy' not in sys.modules:
         return
     from rclpy._rclpy_pybind11 import InvalidHandle
@@ -95,12 +96,16 @@ def _destroy_nodes(context=None):
         except InvalidHandle:            # destroyed already
             return True
     gc.collect()
+    contexts = []
     for obj in gc.get_objects():
-        if isinstance(obj, Node) and (obj.context is context or dead(obj.context)):
+        if isinstance(obj, Node) and dead(obj.context):
             try:
                 obj.destroy_node()
             except InvalidHandle:        # destroyed already
                 pass
+            contexts.append(obj.context)
+    for ctx in contexts:
+        ctx.destroy()                    # a second destroy is a no-op
 
 
 @pytest.fixture
@@ -121,9 +126,7 @@ def ros_context(ros_domain):
     ctx = Context()
     rclpy.init(context=ctx, domain_id=ros_domain)
     yield ctx
-    _destroy_nodes(ctx)
-    rclpy.try_shutdown(context=ctx)
-    ctx.destroy()
+    rclpy.try_shutdown(context=ctx)     # its nodes go in ros_domain's teardown
 
 
 def jacobian(f, x, steps):
