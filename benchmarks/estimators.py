@@ -25,7 +25,9 @@ plants that differ from the design model (the scenarios of
 ``emv_bringup.learning_cases.DEVIATIONS``; the warm-up as its end, the coil
 resistance 10 % up) beside the nominal plant, closed loop under noise, for
 ``lqr`` on hoffmann2003 and ``posflux`` on peterson2006 (target: 20 um and
-0.03 m/s).  Then the per-update cost (correct + predict) beside the plant's
+0.03 m/s), with the voltages corrected for the coils' resistances as one hold
+of each measured them (``R corrected``, what the event runner does) and
+without.  Then the per-update cost (correct + predict) beside the plant's
 step in the same run, and the numpy cost of the same EKF matrix operations
 (what filterpy's ExtendedKalmanFilter does per step).
 
@@ -41,6 +43,7 @@ import time
 import numpy as np
 
 from emv_bringup.learning_cases import DEVIATIONS
+from emv_controller.closed_loop import held_resistances
 from emv_controller.estimator_replay import add_noise, record_event, replay, score
 from emv_controller.estimators import make_estimator
 from emv_controller.registry import AUTO, OWN_OBSERVER, make_controller
@@ -74,10 +77,15 @@ IN_LOOP = {'ekf': ('ekf', {}), 'ekf + resistance': RESISTANCE['ekf + resistance'
 TARGET_Y_DEVIATION, TARGET_V_DEVIATION = 20.0e-6, 0.03
 
 
-def trajectories(core, model, plant, seeds, flux, gas, closed_loop_only=False):
-    """``{label: [recording, ...]}`` of one case."""
+def trajectories(core, model, plant, seeds, flux, gas, closed_loop_only=False,
+                 corrected=False):
+    """``{label: [recording, ...]}`` of one case; ``corrected``: the closed loop
+    with the voltages corrected for the coils' resistances as one hold of each
+    measured them (the event runner's default)."""
     loop = [record_event(core, plant, samples=SAMPLES, settle=SETTLE, gas_force_peak=gas,
-                         noise=True, seed=seed, flux=flux) for seed in seeds]
+                         noise=True, seed=seed, flux=flux,
+                         resistances=held_resistances(model, plant, T, seed)
+                         if corrected else None) for seed in seeds]
     if closed_loop_only:
         return {'closed loop': loop}
     exact = record_event(core, plant, samples=SAMPLES, settle=SETTLE, gas_force_peak=gas)
@@ -103,10 +111,12 @@ def pooled(scores):
 
 
 def run_case(model_name, controller, seeds, estimators, flux='measured', gas=0.0,
-             scales=None, costs=None, closed_loop_only=False, estimator=OWN_OBSERVER):
+             scales=None, costs=None, closed_loop_only=False, estimator=OWN_OBSERVER,
+             corrected=False):
     """Rows of one case: one per trajectory and estimator; ``scales``: the
     plant's scale factors (``ActuatorModel.scaled``), the design stays nominal;
-    ``estimator``: the one the controller runs on (make_controller's)."""
+    ``estimator``: the one the controller runs on (make_controller's);
+    ``corrected``: see :func:`trajectories`."""
     model = make_model(model_name)
     plant = model.scaled(**(scales or {}))
     core = make_controller(controller, model, T, model.default_supply, estimator=estimator)
@@ -115,7 +125,7 @@ def run_case(model_name, controller, seeds, estimators, flux='measured', gas=0.0
              for label, spec in estimators.items() if spec}
     rows = []
     for trajectory, recordings in trajectories(core, model, plant, seeds, flux, gas,
-                                               closed_loop_only).items():
+                                               closed_loop_only, corrected).items():
         for label, spec in estimators.items():
             if spec is None:
                 if trajectory == 'nominal+noise':
@@ -132,7 +142,8 @@ def run_case(model_name, controller, seeds, estimators, flux='measured', gas=0.0
             landed = [rec.result.contact for rec in recordings]
             v_c = [abs(c.v) for c in landed if c is not None]
             rows.append({'model': model_name, 'controller': controller, 'flux': flux,
-                         'plant': _plant_label(scales or {}, gas), 'trajectory': trajectory,
+                         'plant': _plant_label(scales or {}, gas)
+                         + (', R corrected' if corrected else ''), 'trajectory': trajectory,
                          'estimator': label, 'impact': max(v_c) if v_c else math.nan,
                          'misses': landed.count(None), **pooled(scores)})
     return rows
@@ -239,8 +250,10 @@ def main():
             rows += run_case(model, controller, seeds, RESISTANCE, flux=flux,
                              scales={'resistance': 1.05})
     deviations = [row for model, controller in DEVIATION_CASES for scales in PLANTS.values()
+                  for corrected in (True, False)
                   for row in run_case(model, controller, seeds, IN_LOOP, scales=scales,
-                                      closed_loop_only=True, estimator=AUTO)]
+                                      closed_loop_only=True, estimator=AUTO,
+                                      corrected=corrected)]
     print(f'{args.seeds} seeds, opening events from a held seat, {T * 1e3:g} ms samples, '
           f'window {WINDOW * 1e3:g} mm of the lower seat; bold: misses the target '
           f'(y <= {TARGET_Y * 1e6:g} um, v <= {TARGET_V:g} m/s in the window)\n')

@@ -50,13 +50,9 @@ _MISSED = {
                'than 4.5 ms at a constant preset (105 V: 0.061 m/s in 5.2 ms; 108 V: 0.14 '
                'm/s in 4.7 ms; 115 V: 0.33 m/s in 4.4 ms): no misses, every landing at '
                '0.18 m/s in 4.63 ms',
-    'cold-lqr': 'a cold coil (resistance x0.95): the landings are harder (median 0.073-'
-                '0.075 m/s against 0.039), 79-86 % soft; the EKF has no resistance state in '
-                'the loop',
     'magnetic-lqr': 'the stiffer spring (x1.05) needs more force on the seat than the '
                     "design's equilibrium flux gives: touches are pulled off (stiffness "
                     'alone: 153 misses, all caught; inductance x1.02 alone: 68/80 soft)',
-    'warmup-lqr': 'the resistance drifts 10 % over the run: about 66-70 % soft',
 }
 
 

@@ -30,17 +30,21 @@ SOFT = 0.1
 
 #: what a bag holds for analysis; ``plant``: the plant node's ready summary (its
 #: deviation from the design model among it) and its last reported resistance factor;
-#: ``loop``: the real-time loop's last statistics (empty in lock-step)
+#: ``loop``: the real-time loop's last statistics (empty in lock-step); ``coils``: the
+#: controller's last report of the coils' resistances measured in their holds
 Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
-                       'measured plant loop')
+                       'measured plant loop coils')
 # the node whose /diagnostics carry the real-time loop's statistics (loop_*)
 _LOOP_NODE = 'realtime_loop'
+# the inner loop's nodes (lock-step, real time), and their coils' key prefix
+_CONTROLLERS = ('controller_node', _LOOP_NODE)
+_COILS = 'coil_resistance.'
 
 
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
     records, contacts, truth, live, ffs, measured = [], [], [], [], [], []
-    counts, plant, loop = {}, {}, {}
+    counts, plant, loop, coils = {}, {}, {}, {}
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
@@ -72,6 +76,9 @@ def load(bag):
                     values = {kv.key: kv.value for kv in status.values}
                     if status.hardware_id == 'plant_node' and 'resistance_factor' in values:
                         plant['resistance_factor_end'] = values['resistance_factor']
+                    if status.hardware_id in _CONTROLLERS and _COILS + 'design' in values:
+                        coils = {k[len(_COILS):]: v if k.endswith('compensation') else _number(v)
+                                 for k, v in values.items() if k.startswith(_COILS)}
                     elif status.hardware_id == _LOOP_NODE:
                         loop = {k[len('loop_'):]: _number(v) for k, v in values.items()
                                 if k.startswith('loop_')}
@@ -91,7 +98,8 @@ def load(bag):
     steps = sorted(float(b[t] - a[t]) for a, b in zip(rows, rows[1:])) if rows else [1e-4]
     # (to 12 digits: a lock-step t = n T gives T itself, as the live nodes have it)
     sample_time = float(f'{steps[len(steps) // 2]:.12g}')
-    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop,
+               coils)
 
 
 def _number(text):
@@ -162,6 +170,7 @@ def summarise(run, model='', controller='', device=None):
         'median_abs_contact_velocity': sorted(soft)[len(soft) // 2] if soft else None,
         'topic_counts': run.counts,
         'loop': run.loop,
+        'coil_resistance': run.coils,
     }
     if device is not None:
         add_device_truth(summary, run.records, device)

@@ -12,8 +12,9 @@ from emv_plant.sensors import Sensors
 from emv_plant.simulator import Simulator
 
 from emv_controller.base import Mirrored, Sample, hold_voltage
+from emv_controller.coil_resistance import HeldCoils, corrected
 
-__all__ = ['EventResult', 'run_events', 'simulate_event']
+__all__ = ['EventResult', 'held_resistances', 'run_events', 'simulate_hold', 'simulate_event']
 
 #: contact: first impact on the catching seat (emv_plant.simulator.Contact or None);
 #: travel_time: from leaving the seat to that impact (s); trace: per-sample dicts
@@ -22,7 +23,7 @@ EventResult = namedtuple('EventResult', 'contact travel_time trace simulator')
 
 def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, direction='open',
                    samples=100, gas_force_peak=0.0, noise=False, seed=0, flux='measured',
-                   supply_voltage=None, settle=0, held=False, stop=None):
+                   supply_voltage=None, settle=0, held=False, stop=None, resistances=None):
     """Run ``core`` for one event from rest on the releasing seat.
 
     The plant starts released at t = 0 (no holding flux), as in the seed
@@ -30,7 +31,10 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
     steady flux of :func:`~emv_controller.base.hold_voltage`.  Runs
     ``samples`` samples, or until ``settle`` samples after the first impact
     on the catching seat when ``settle`` > 0, or until ``stop(core)`` is
-    true after a sample.
+    true after a sample.  ``resistances``: the (lower, upper) coils'
+    resistances as a bench measured them (:func:`held_resistances`); each
+    voltage is then corrected by them as the event runner does
+    (:func:`emv_controller.coil_resistance.corrected`).
 
     Returns an :class:`EventResult`; ``trace`` holds, per sample, the true
     ``y``, ``v``, the applied ``u_l``, ``u_u`` and the core's ``phase`` and
@@ -52,6 +56,10 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
         u_l, u_u = runner.update(Sample(k, sim.t, y, i_l, i_u, phi_l, phi_u))
         if not (math.isfinite(u_l) and math.isfinite(u_u)):
             raise FloatingPointError(f'controller returned ({u_l}, {u_u}) at k = {k}')
+        if resistances is not None:
+            r, top = core.model.coil_resistance(), actuator.supply
+            u_l = corrected(u_l, i_l, resistances[0], r, top)
+            u_u = corrected(u_u, i_u, resistances[1], r, top)
         u_l, u_u = actuator.apply(u_l), actuator.apply(u_u)
         i_true = model.currents(sim.state)
         trace.append({'k': k, 't': sim.t, 'y': sim.state[0], 'v': sim.state[1],
@@ -98,3 +106,32 @@ def run_events(plant, runner, events, control, gap=50):
             next_at = n + gap
         n += 1
     return out
+
+
+def simulate_hold(design, plant, sample_time, sensors, samples=50, voltage=None):
+    """Readings ``(u, i, phi)`` of a hold of the lower seat on ``plant`` at
+    ``voltage`` (default: the design's hold voltage), from the design's seated
+    flux, through ``sensors``."""
+    u = hold_voltage(design) if voltage is None else voltage
+    sim = Simulator(plant, sample_time, 'open', initial_hold_voltage=hold_voltage(design))
+    out = []
+    for _ in range(samples):
+        _, i_l, _, phi_l, _ = sensors.read(sim.state)
+        out.append((u, i_l, phi_l))
+        sim.step(u, 0.0)
+    return out
+
+
+def held_resistances(design, plant, sample_time=1.0e-4, seed=0, samples=50):
+    """Both coils' resistances as one hold of each measures them
+    (:class:`~emv_controller.coil_resistance.HeldCoils`, the plant's noisy
+    sensors; the models are symmetric, so the upper coil's hold is simulated
+    as the lower one's)."""
+    coils = HeldCoils(design, sample_time)
+    sensors = Sensors(plant, True, seed)
+    for coil in (0, 1):
+        coils.begin(coil)
+        for u, i, phi in simulate_hold(design, plant, sample_time, sensors, samples):
+            coils.observe(u, i, phi)
+        coils.end()
+    return tuple(coils.resistance)

@@ -127,7 +127,7 @@ class ControllerNode(Node):
         loop = self.loop
         return {'sample': self._last_n, 'seat': self.runner.seat, 'in_event': self.runner.busy,
                 'events': loop.events, 'plant_restarts': loop.plant_restarts,
-                'rejected': dict(loop.rejected),
+                'rejected': dict(loop.rejected), 'coil_resistance': loop.coil_status(),
                 'fault': f"no measurement for {self.params['measurement_timeout']} s"
                 if self._timed_out else ''}
 

@@ -50,6 +50,10 @@ PARAMETERS = (
     Spec('post_landing_samples', 20, 'integer in [0, 10000]',
          lambda x: type(x) is int and 0 <= x <= 10000,
          'samples recorded after landing before the event ends'),
+    Spec('resistance_compensation', True, 'true | false', one_of(True, False),
+         "add (R_hat - R) i to every voltage, R_hat each coil's resistance measured in its "
+         'holds between events (emv_controller.coil_resistance): a hot or cold coil '
+         "follows the design's dynamics; false: measured and reported only"),
 )
 # a reference may aim this far (m) past a seat, no further; a measured
 # position further out is a sensor fault
@@ -103,7 +107,8 @@ class InnerLoop:
             core = make_controller(p['controller'], model, p['sample_time'], supply,
                                    p['estimator'], **options)
         self.runner = ValveEventRunner(core, 1 if p['initial_state'] == 'closed' else -1,
-                                       p['max_event_samples'], p['post_landing_samples'])
+                                       p['max_event_samples'], p['post_landing_samples'],
+                                       resistance_compensation=p['resistance_compensation'])
         self.design_time = time.monotonic() - t0
         self.rejected = Counter()
         self.events = 0
@@ -128,6 +133,14 @@ class InnerLoop:
                 'supply_voltage': self.params['supply_voltage'],
                 'hold_voltage': self.runner.u_hold, 'design_time': self.design_time,
                 'compiled': self.compiled}
+
+    def coil_status(self):
+        """The coils' resistances as measured in their holds, for /diagnostics
+        (``coil_resistance.*``) and the run's summary."""
+        c = self.runner.coils
+        return {'lower': c.resistance[0], 'upper': c.resistance[1], 'design': c.design,
+                'holds': c.holds, 'rejected': c.rejected,
+                'compensation': self.runner.resistance_compensation}
 
     def describe(self):
         """One line: what runs, for the start-up log."""

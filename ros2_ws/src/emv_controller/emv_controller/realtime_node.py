@@ -313,7 +313,8 @@ class RealtimeLoopNode(Node):
                     'in_event': loop.runner.busy, 'controller_rejected': dict(loop.rejected),
                     'hardware_refused': self.hardware_rejected,
                     'current_limited': self.current_limited,
-                    'dropped_samples': self.samples.dropped if self.samples else 0})
+                    'dropped_samples': self.samples.dropped if self.samples else 0,
+                    'coil_resistance': loop.coil_status()})
         out.update({f'loop_{k}': v for k, v in self.stats.figures().items()})
         return out
 

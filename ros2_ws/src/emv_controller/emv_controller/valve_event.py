@@ -2,7 +2,16 @@
 
 hold -> (valve command) -> event: release, preset / open loop, feedback,
 landed -> hold on the new seat.  While holding, the coil of the occupied
-seat gets the model's hold voltage and the other none.  An event runs its
+seat gets the model's hold voltage and the other none.
+
+Every voltage leaves with the coil's resistive drop corrected, ``u + (R_hat
+- R) i`` (``R`` the design's resistance, ``R_hat`` the coil's as measured in
+its holds, :class:`emv_controller.coil_resistance.HeldCoils`, ``i`` the
+sample's current): a hot or cold coil then follows the design's electrical
+dynamics, ``dphi/dt = u - R i``, so the core, its estimator and the
+learner, all designed on the design model, meet the coil they were designed
+for; a hold carries the design's holding current and a release starts from
+the design's flux.  An event runs its
 core (mirrored for closing) on wire samples and records every sample; it
 ends ``post_samples`` after the core reports ``landed`` (a miss, caught, if
 the armature has bounced off the seat by then), or as a miss after
@@ -19,6 +28,7 @@ import math
 
 from emv_common.schema import EVENT_RECORD
 from emv_controller.base import Feedforward, Mirrored, PHASES, Sample, hold_voltage, seat_of
+from emv_controller.coil_resistance import HeldCoils, corrected
 from emv_controller.force_steps import ForceSteps, design_for
 from emv_controller.recovery import Recovery
 
@@ -71,16 +81,22 @@ class ValveEventRunner:
     recovery_samples : int
         Longest catch of a missed armature (samples; 0: no recovery, the
         armature is left where the miss left it).
+    resistance_compensation : bool
+        Correct each voltage for the coil's measured resistance (else the
+        resistances are measured and reported only).
     """
 
     def __init__(self, core, initial_seat=1, max_samples=200, post_samples=20,
-                 recovery_samples=600):
+                 recovery_samples=600, resistance_compensation=True):
         self.core = core
         self.seat = initial_seat
         self.max_samples = int(max_samples)
         self.post_samples = int(post_samples)
         self.recovery_samples = int(recovery_samples)
         self.u_hold = hold_voltage(core.model)
+        #: the coils' resistances, measured in their holds
+        self.coils = HeldCoils(core.model, core.sample_time)
+        self.resistance_compensation = bool(resistance_compensation)
         self.recovery = Recovery(core.model, core.sample_time, core.supply, self.u_hold)
         #: events whose miss was caught on a seat
         self.recoveries = 0
@@ -129,6 +145,7 @@ class ValveEventRunner:
                              'the valve is already there')
         if self.force_steps:
             self.core.force_steps = self.force_steps[event]
+        self.coils.end()
         self._runner = self.core if event == OPEN else Mirrored(self.core)
         self._runner.start(self.feedforward[event])
         self._skip = getattr(self.core, 'skip', None)   # optional for a plug-in core
@@ -141,14 +158,25 @@ class ValveEventRunner:
             self.record.recover_index = 0     # armature off its seats: catch it first
 
     def safe_voltages(self):
-        """Hold voltage on the occupied seat's coil, none on the other."""
+        """Hold voltage on the occupied seat's coil, none on the other (before
+        the resistance correction)."""
         if not self.seat:
             return 0.0, 0.0
         return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold)
 
+    def applied(self, u_l, u_u, i_l, i_u):
+        """``(u_l, u_u)`` corrected for the coils' measured resistances at the
+        currents ``i_l``, ``i_u`` (a current that is not finite: no correction),
+        within the supply."""
+        if not self.resistance_compensation:
+            return u_l, u_u
+        design, (r_l, r_u), supply = self.coils.design, self.coils.resistance, self.core.supply
+        return corrected(u_l, i_l, r_l, design, supply), corrected(u_u, i_u, r_u, design, supply)
+
     def abort(self):
         """End a running event as a miss because measurements stopped: the seat is
         unknown, nothing is held.  Its record, or None outside an event."""
+        self.coils.abort()
         return self._finish(landed=False, seat=0) if self.busy else None
 
     def resync(self, y, tolerance=2.0e-4):
@@ -165,7 +193,13 @@ class ValveEventRunner:
     def step(self, n, t, y, i_l, i_u, phi_l, phi_u):
         """Voltages ``(u_l, u_u)`` for wire sample ``n``, and the finished record or None."""
         if not self.busy:
-            return self.safe_voltages(), None
+            u = self.applied(*self.safe_voltages(), i_l, i_u)
+            if self.seat:
+                coil = 0 if self.seat < 0 else 1
+                if not self.coils.holding:
+                    self.coils.begin(coil)
+                self.coils.observe(u[coil], (i_l, i_u)[coil], (phi_l, phi_u)[coil])
+            return u, None
         rec = self.record
         k = n - rec.n_release
         if self._follow:
@@ -184,6 +218,7 @@ class ValveEventRunner:
             u_l, u_u = self._runner.update(Sample(k, t, y, i_l, i_u, phi_l, phi_u))
             if not (math.isfinite(u_l) and math.isfinite(u_u)):
                 raise FloatingPointError(f'non-finite voltages ({u_l}, {u_u})')
+            u_l, u_u = self.applied(u_l, u_u, i_l, i_u)
         except Exception as err:   # a core may raise anything (a plug-in's included)
             return self._core_failed(err, k, n, t, y, i_l, i_u, phi_l, phi_u)
         sig = core.signals
@@ -232,7 +267,7 @@ class ValveEventRunner:
     def _recover(self, k, n, t, y, i_l, i_u, phi_l, phi_u):
         """One sample of catching a missed armature (phase ``recover``)."""
         rec, rc = self.record, self.recovery
-        u_l, u_u = rc.step(y, i_l, i_u)
+        u_l, u_u = self.applied(*rc.step(y, i_l, i_u), i_l, i_u)
         rec.rows.append(_ROW(k=k, n=n, t=t, y=y, i_l=i_l, i_u=i_u, phi_l=phi_l, phi_u=phi_u,
                              u_l=u_l, u_u=u_u, phase=float(PHASES.index('recover')),
                              **{**_NO_SIGNALS, 'y_hat': rc.y_hat, 'v_hat': rc.v_hat}))
