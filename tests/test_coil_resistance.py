@@ -28,8 +28,8 @@ def _hold(design, plant, sensors, samples=SAMPLES, voltage=None, flux=True):
 
 def _measure(coils, hold, coil=0):
     coils.begin(coil)
-    for u, i, phi in hold:
-        coils.observe(u, i, phi)
+    for n, (u, i, phi) in enumerate(hold):
+        coils.observe(n, u, i, phi)
     return coils.end()
 
 
@@ -78,12 +78,12 @@ def test_holds_that_say_nothing_are_refused():
 
 
 def test_the_estimate_follows_a_warming_coil():
-    """+10 % over 100 holds of a coil (issue 17's warm-up over 200 cycles): the
-    random walk of DRIFT per hold keeps up within a few holds' worth."""
+    """+10 % over 100 holds of a coil (issue 17's warm-up over 200 cycles),
+    faster than the estimate's random walk: it follows a few holds behind."""
     design = make_model('hoffmann2003')
     coils = HeldCoils(design, T)
     per_hold = 0.1 / 100
-    assert per_hold <= DRIFT
+    assert DRIFT < per_hold
     for k in range(100):
         plant = design.scaled(resistance=1.0 + per_hold * (k + 1))
         _measure(coils, _hold(design, plant, Sensors(plant, True, seed=k)))
@@ -136,3 +136,16 @@ def test_one_hold_of_each_coil_measures_both():
     plant = design.scaled(resistance=1.05)
     assert held_resistances(design, plant, T, seed=4) == pytest.approx(
         (plant.coil_resistance(),) * 2, rel=0.003)
+
+
+def test_skipped_slots_are_a_longer_step():
+    """A real-time loop's missed deadline skips slots: the voltage was held
+    over them, and the integrals take the gap in the sample index."""
+    design = make_model('hoffmann2003')
+    plant = design.scaled(resistance=0.95)
+    coils = HeldCoils(design, T)
+    coils.begin(0)
+    for n, (u, i, phi) in enumerate(_hold(design, plant, Sensors(plant, True, seed=5))):
+        if n % 4 != 3:
+            coils.observe(n, u, i, phi)
+    assert coils.end() == pytest.approx(plant.coil_resistance(), rel=0.003)

@@ -42,9 +42,10 @@ def test_case5_posflux_peterson2006():
 
 _POSFLUX_MISSED = ('the release boost and the level are calibrated on the design model and only '
                    'the level is learned: on a plant unlike it, landings at the learned '
-                   'boundary are not soft (rig: median 0.105 / 0.098 m/s at 4.7 ms) or the '
-                   'fractured map makes the bracket oscillate (hot, cold, warm-up: 17-86 % '
-                   'soft); the inductance and stiffness spread pulls touches off (misses)')
+                   'boundary are not soft (rig: median 0.097 / 0.092 m/s at 4.7 ms); a hold '
+                   'measures the coil resistance to 0.5 % only, and the correction\'s wander '
+                   'makes the bracket oscillate (hot, cold, warm-up: 25-89 % soft); the '
+                   'inductance and stiffness spread pulls touches off (misses)')
 _MISSED = {
     'rig-lqr': 'the heavier, doubly damped armature lands below 0.1 m/s only after more '
                'than 4.5 ms at a constant preset (105 V: 0.061 m/s in 5.2 ms; 108 V: 0.14 '

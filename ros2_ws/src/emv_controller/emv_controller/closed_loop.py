@@ -131,7 +131,8 @@ def held_resistances(design, plant, sample_time=1.0e-4, seed=0, samples=50):
     sensors = Sensors(plant, True, seed)
     for coil in (0, 1):
         coils.begin(coil)
-        for u, i, phi in simulate_hold(design, plant, sample_time, sensors, samples):
-            coils.observe(u, i, phi)
+        for n, (u, i, phi) in enumerate(simulate_hold(design, plant, sample_time, sensors,
+                                                      samples)):
+            coils.observe(n, u, i, phi)
         coils.end()
     return tuple(coils.resistance)

@@ -198,7 +198,7 @@ class ValveEventRunner:
                 coil = 0 if self.seat < 0 else 1
                 if not self.coils.holding:
                     self.coils.begin(coil)
-                self.coils.observe(u[coil], (i_l, i_u)[coil], (phi_l, phi_u)[coil])
+                self.coils.observe(n, u[coil], (i_l, i_u)[coil], (phi_l, phi_u)[coil])
             return u, None
         rec = self.record
         k = n - rec.n_release
