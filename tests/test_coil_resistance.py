@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from emv_common.schema import EVENT_RECORD
 from emv_controller.base import hold_voltage
 from emv_controller.closed_loop import held_resistances, simulate_hold
 from emv_controller.coil_resistance import DRIFT, HeldCoils
@@ -118,6 +119,12 @@ def test_a_cold_coil_is_held_at_the_design_current(compensation):
         assert held == pytest.approx(i_design, rel=0.005)
     else:
         assert held == pytest.approx(i_design / 0.95, rel=0.005)
+    # the next event's record says by how much its voltages were corrected
+    runner.command(0, 1, 3 * SAMPLES)
+    dr = runner.coils.resistance[1] - design.coil_resistance()
+    assert runner.record.dr == ((runner.coils.resistance[0] - design.coil_resistance(), dr)
+                                if compensation else (0.0, 0.0))
+    assert runner.record.header()[EVENT_RECORD.header.i_dr_l] == runner.record.dr[0]
 
 
 def test_the_correction_is_bounded_and_never_sends_nan():

@@ -51,8 +51,11 @@ def test_standalone_alternating_events_land_and_are_recorded(ros_context):
     events = [h[1] for h, rows in lis.records]
     assert events == [-1.0, 1.0, -1.0, 1.0]                  # open, close, open, close
     for (header, rows), seat in zip(lis.records, (-1, 1, -1, 1)):
-        cycle, event, n_release, k_fb, y_fb, v_fb, landed, recover_index, end_seat = header
+        (cycle, event, n_release, k_fb, y_fb, v_fb, landed, recover_index, end_seat,
+         dr_l, dr_u) = header
         assert landed == 1.0 and recover_index == -1.0 and end_seat == seat
+        # the plant's coils are the design's: their holds measure the design's resistance
+        assert abs(dr_l) < 1e-3 * 50.0 and abs(dr_u) < 1e-3 * 50.0
         assert rows[0][0] == 0 and rows[0][1] == n_release
         assert seat * y_fb > 3.70e-3 - 1e-9 and seat * v_fb > 0.0     # mirrored switch
     firsts = {}

@@ -79,7 +79,7 @@ def test_a_forced_miss_through_the_nodes_is_caught_and_the_run_goes_on(ros_conte
     lis.pub_valve.publish(wire.pack(VALVE_COMMAND, (0.0, -1.0, 0.0)))
     spin_until(ex, lambda: len(lis.records) == 1, timeout=60)
     header = lis.records[0][0]
-    _, _, _, _, _, _, landed, recover_index, seat = header
+    _, _, _, _, _, _, landed, recover_index, seat, _, _ = header
     assert landed == 0.0 and recover_index > 0 and seat != 0.0
     assert plant.plant.sim.seat == seat and ctrl.runner.recoveries == 1
     event = -seat                         # leave the seat it was caught on, as designed

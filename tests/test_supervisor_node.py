@@ -104,7 +104,7 @@ class StubController(Node):
             y = -event * 4e-3 * math.cos(math.pi * k / 35) if k < 35 else event * 4e-3
             rows.append((k, n, n * T, y, 1.0, 0.0, 0.0, 0.0, 50.0, 0.0, 1.0, y, 0.0,
                          y + 1e-5 if k > 30 else math.nan, math.nan))
-        header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0, -1.0, event)
+        header = (cycle, event, n0, 31.0, -event * 3.7e-3, event * -1.0, 1.0, -1.0, event, 0.0, 0.0)
         if how == 'slow':       # one sample every SLOW_SAMPLE s, then the record
             def tick():
                 self._publish_sample(truths.pop(0))

@@ -277,12 +277,16 @@ def controller_restart(graph):
 
 def _applied_feedforward(header, rows):
     """What the controller applied in one event record: ``(u_pre, y_r)``, the
-    catching coil's preset voltage by sample and the reference by sample from
-    the switch until the first landing (wire coordinates)."""
+    catching coil's preset voltage by sample (the core's: the resistance
+    correction ``dr i`` taken off) and the reference by sample from the switch
+    until the first landing (wire coordinates)."""
     h, smp = EVENT_RECORD.header, EVENT_RECORD.samples
-    u = smp.i_u_l if header[h.i_event] < 0 else smp.i_u_u
+    opening = header[h.i_event] < 0
+    u, i = (smp.i_u_l, smp.i_i_l) if opening else (smp.i_u_u, smp.i_i_u)
+    dr = header[h.i_dr_l] if opening else header[h.i_dr_u]
     phases = [PHASES[int(r[smp.i_phase])] for r in rows]
-    u_pre = {int(r[smp.i_k]): r[u] for r, p in zip(rows, phases) if p == 'preset'}
+    u_pre = {int(r[smp.i_k]): r[u] - dr * r[i] if r[u] else 0.0
+             for r, p in zip(rows, phases) if p == 'preset'}
     y_r = {}
     for r, p in zip(rows, phases):
         if p == 'feedback':

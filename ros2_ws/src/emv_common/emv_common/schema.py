@@ -153,11 +153,13 @@ VALVE_COMMAND = Layout('/emv/valve_command', ('cycle', 'event', 'n_start'))
 #: position samples from the feedback switch
 FEEDFORWARD = SegmentedLayout('/emv/feedforward', ('header', ('cycle', 'event')),
                               ('u_pre', ('u_pre',)), ('y_r', ('y_r',)))
-#: controller -> supervisor: one finished valve event, per sample (wire coordinates)
+#: controller -> supervisor: one finished valve event, per sample (wire coordinates);
+#: ``dr_l``, ``dr_u``: each coil's resistance correction in the event (Ohm): the
+#: recorded voltages are the core's plus ``dr i`` (emv_controller.coil_resistance)
 EVENT_RECORD = SegmentedLayout(
     '/emv/event_record',
     ('header', ('cycle', 'event', 'n_release', 'switch_index', 'y_fb', 'v_fb', 'landed',
-                'recover_index', 'seat')),
+                'recover_index', 'seat', 'dr_l', 'dr_u')),
     ('samples', ('k', 'n', 't', 'y', 'i_l', 'i_u', 'phi_l', 'phi_u', 'u_l', 'u_u', 'phase',
                  'y_hat', 'v_hat', 'y_d', 'y_r')), allow_nan=True)
 #: supervisor: figures of each finished cycle (event -1 open / +1 close; NaN = none)

@@ -58,8 +58,8 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
             raise FloatingPointError(f'controller returned ({u_l}, {u_u}) at k = {k}')
         if resistances is not None:
             r, top = core.model.coil_resistance(), actuator.supply
-            u_l = corrected(u_l, i_l, resistances[0], r, top)
-            u_u = corrected(u_u, i_u, resistances[1], r, top)
+            u_l = corrected(u_l, i_l, resistances[0] - r, top)
+            u_u = corrected(u_u, i_u, resistances[1] - r, top)
         u_l, u_u = actuator.apply(u_l), actuator.apply(u_u)
         i_true = model.currents(sim.state)
         trace.append({'k': k, 't': sim.t, 'y': sim.state[0], 'v': sim.state[1],

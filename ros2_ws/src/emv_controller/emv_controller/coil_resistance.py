@@ -151,13 +151,13 @@ class HeldCoils:
         return self.resistance[coil] / self.design
 
 
-def corrected(u, i, r_hat, r, supply):
-    """``u + (r_hat - r) i`` within plus/minus ``supply``: a coil of resistance
-    ``r_hat`` then follows the dynamics of one of ``r``.  A coil switched off
-    (``u`` 0) or without a current reading is left alone."""
+def corrected(u, i, dr, supply):
+    """``u + dr i`` within plus/minus ``supply``: with ``dr`` a coil's measured
+    resistance less the design's, the coil follows the design's dynamics.  A
+    coil switched off (``u`` 0) or without a current reading is left alone."""
     if not u or not math.isfinite(i):
         return u
-    return min(max(u + (r_hat - r) * i, -supply), supply)
+    return min(max(u + dr * i, -supply), supply)
 
 
 def _noise2(x):

@@ -58,13 +58,17 @@ class EventRecord:
         self.recover_index = -1
         #: seat the event ended on (+1 / -1; 0: unknown, nothing held)
         self.seat = 0
+        #: each coil's resistance correction (Ohm): the rows' voltages are the
+        #: core's plus ``dr i``
+        self.dr = (0.0, 0.0)
         self.rows = []
 
     def header(self):
         return _HEADER(cycle=float(self.cycle), event=float(self.event),
                        n_release=float(self.n_release), switch_index=float(self.switch_index),
                        y_fb=self.y_fb, v_fb=self.v_fb, landed=float(self.landed),
-                       recover_index=float(self.recover_index), seat=float(self.seat))
+                       recover_index=float(self.recover_index), seat=float(self.seat),
+                       dr_l=self.dr[0], dr_u=self.dr[1])
 
 
 class ValveEventRunner:
@@ -151,6 +155,7 @@ class ValveEventRunner:
         self._skip = getattr(self.core, 'skip', None)   # optional for a plug-in core
         self._last_k = None
         self.record = EventRecord(cycle, event, n)
+        self.record.dr = self.corrections()
         self.last_event = event
         self._landed_at = None
         self._follow = True           # (re)start the tracker on the first sample
@@ -164,14 +169,20 @@ class ValveEventRunner:
             return 0.0, 0.0
         return (self.u_hold, 0.0) if self.seat < 0 else (0.0, self.u_hold)
 
+    def corrections(self):
+        """Each coil's resistance correction (Ohm): measured minus design, or
+        none without ``resistance_compensation`` (constant within an event: the
+        estimates change when a hold ends)."""
+        if not self.resistance_compensation:
+            return 0.0, 0.0
+        return tuple(r - self.coils.design for r in self.coils.resistance)
+
     def applied(self, u_l, u_u, i_l, i_u):
         """``(u_l, u_u)`` corrected for the coils' measured resistances at the
         currents ``i_l``, ``i_u`` (a current that is not finite: no correction),
         within the supply."""
-        if not self.resistance_compensation:
-            return u_l, u_u
-        design, (r_l, r_u), supply = self.coils.design, self.coils.resistance, self.core.supply
-        return corrected(u_l, i_l, r_l, design, supply), corrected(u_u, i_u, r_u, design, supply)
+        (dr_l, dr_u), supply = self.corrections(), self.core.supply
+        return corrected(u_l, i_l, dr_l, supply), corrected(u_u, i_u, dr_u, supply)
 
     def abort(self):
         """End a running event as a miss because measurements stopped: the seat is
