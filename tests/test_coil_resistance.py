@@ -156,3 +156,27 @@ def test_skipped_slots_are_a_longer_step():
         if n % 4 != 3:
             coils.observe(n, u, i, phi)
     assert coils.end() == pytest.approx(plant.coil_resistance(), rel=0.003)
+
+
+def test_the_summary_takes_the_coils_and_the_loop_statistics_from_one_status(tmp_path):
+    """The real-time loop reports both in one /diagnostics status."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    from emv_bringup.analysis import load
+    from emv_bringup.bag import Bag
+    from emv_common.diagnostics import flatten
+    from emv_common.schema import DIAGNOSTICS
+    coils = {'lower': 52.5, 'upper': 52.4, 'design': 50.0, 'holds': 7, 'rejected': 0,
+             'compensation': True}
+    values = flatten({'loop_missed': 3, 'dropped_samples': 0, 'coil_resistance': coils})
+    msg = DiagnosticArray(status=[DiagnosticStatus(
+        name='realtime_loop: health', hardware_id='realtime_loop',
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])])
+    bag = Bag(tmp_path / 'bag')
+    bag.write(bag.add_topic(DIAGNOSTICS, 'diagnostic_msgs/msg/DiagnosticArray'), 1,
+              serialize_message(msg))
+    bag.close()
+    run = load(tmp_path / 'bag')
+    assert run.coils == coils
+    assert run.loop == {'missed': 3.0, 'dropped_samples': 0.0}

@@ -40,6 +40,11 @@ def test_short_run_writes_bag_summary_and_plots(tmp_path, ros_domain):
     for c in summary['cycles']:
         assert set(c) >= {'cycle', 'event', 'landed', 'contact_velocity', 'travel_time'}
         assert c['landed'] and 0.0 < c['travel_time'] < 0.01
+    # the controller's last report of the coils: the design's, as their holds measure them
+    coils = summary['coil_resistance']
+    assert coils['design'] == 50.0 and coils['compensation'] is True
+    assert coils['lower'] == pytest.approx(50.0, rel=1e-3)
+    assert coils['upper'] == pytest.approx(50.0, rel=1e-3)
     # the bag holds every topic, and its contacts are the summary's impacts
     run = load(out / 'bag')
     for topic in ('/clock', '/emv/measurement', '/emv/plant_truth', '/emv/plant_contact',

@@ -77,9 +77,9 @@ def load(bag):
                     if status.hardware_id == 'plant_node' and 'resistance_factor' in values:
                         plant['resistance_factor_end'] = values['resistance_factor']
                     if status.hardware_id in _CONTROLLERS and _COILS + 'design' in values:
-                        coils = {k[len(_COILS):]: v if k.endswith('compensation') else _number(v)
-                                 for k, v in values.items() if k.startswith(_COILS)}
-                    elif status.hardware_id == _LOOP_NODE:
+                        coils = {k[len(_COILS):]: v == 'True' if k.endswith('compensation')
+                                 else _number(v) for k, v in values.items() if k.startswith(_COILS)}
+                    if status.hardware_id == _LOOP_NODE:
                         loop = {k[len('loop_'):]: _number(v) for k, v in values.items()
                                 if k.startswith('loop_')}
                         loop['dropped_samples'] = _number(values.get('dropped_samples', 'nan'))
