@@ -99,8 +99,9 @@ def test_events_sooner_than_max_rate_are_skipped_unread(ros_context):
         ex.add_node(n)
     spin_until(ex, lambda: pub.get_subscription_count() == 1)
     row = (0.0,) * len(EVENT_RECORD.samples.fields)
+    rest = (0.0,) * (len(EVENT_RECORD.header.fields) - 1)
     for cycle in range(3):
-        pub.publish(wire.pack(EVENT_RECORD, (cycle,) + (0.0,) * 8, [row]))
+        pub.publish(wire.pack(EVENT_RECORD, (cycle,) + rest, [row]))
     spin_until(ex, lambda: live.skipped == 2)
     assert live.view.sent['/live/event'] == 1 and live.status()['skipped_events'] == 2
     live.destroy_node()
