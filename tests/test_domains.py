@@ -1,16 +1,35 @@
 """Domain ids: no two live claims share one, a given-back id rests, a dead owner's is freed."""
 
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from emv_common import domains
 
 
+def _parent(pid):
+    """The parent pid of ``pid`` (None once it is gone)."""
+    try:   # /proc/<pid>/stat: pid (comm) state ppid ...; comm may hold spaces
+        return int(Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 @pytest.fixture
 def pool(tmp_path, monkeypatch):
+    """A claim folder of the test's own, and of the processes running on a domain
+    only the test's children: the tests claim the whole pool, and a bench
+    running beside them on the machine would hold some of its ids."""
     monkeypatch.setenv('EMV_DOMAIN_DIR', str(tmp_path))
+    scan, me = domains._domains_in_use, os.getpid()
+
+    def children_only():
+        found = {d: [p for p in pids if _parent(p) == me] for d, pids in scan().items()}
+        return {d: pids for d, pids in found.items() if pids}
+    monkeypatch.setattr(domains, '_domains_in_use', children_only)
     return tmp_path
 
 
@@ -53,7 +72,6 @@ def test_command_line_claims_for_the_named_process(pool):
 
 
 def test_an_id_a_living_process_runs_on_is_not_handed_out(pool, monkeypatch):
-    import os
     import time
     monkeypatch.setattr(domains, 'COOLDOWN', 0.0)
     first = domains.claim()
