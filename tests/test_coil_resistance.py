@@ -48,7 +48,7 @@ def test_one_hold_measures_the_resistance_of_a_hot_or_cold_coil(name, flux, rel,
     r = _measure(coils, _hold(design, plant, Sensors(plant, True, seed=7), flux=flux))
     assert r == pytest.approx(plant.coil_resistance(), rel=rel)
     assert coils.resistance[0] == r and coils.resistance[1] == design.coil_resistance()
-    assert coils.ratio(0) == pytest.approx(scale, rel=rel)
+    assert coils.resistance[0] / coils.design == pytest.approx(scale, rel=rel)
 
 
 @pytest.mark.parametrize('voltage', [None, 0.0])
@@ -88,7 +88,7 @@ def test_the_estimate_follows_a_warming_coil():
     for k in range(100):
         plant = design.scaled(resistance=1.0 + per_hold * (k + 1))
         _measure(coils, _hold(design, plant, Sensors(plant, True, seed=k)))
-    assert coils.ratio(0) == pytest.approx(1.1, abs=3 * per_hold)
+    assert coils.resistance[0] / coils.design == pytest.approx(1.1, abs=3 * per_hold)
 
 
 @pytest.mark.parametrize('compensation', [True, False])
@@ -112,8 +112,9 @@ def test_a_cold_coil_is_held_at_the_design_current(compensation):
         assert record is None and u_u == 0.0 and 0.0 < u_l <= core.supply
         sim.step(u_l, u_u)
         currents.append(plant.currents(sim.state)[0])
-    assert runner.coils.ratio(0) == pytest.approx(0.95, rel=0.003)
-    assert runner.coils.ratio(1) == 1.0          # the upper coil held nothing
+    coils = runner.coils
+    assert coils.resistance[0] / coils.design == pytest.approx(0.95, rel=0.003)
+    assert coils.resistance[1] / coils.design == 1.0          # the upper coil held nothing
     held = currents[-1]
     if compensation:
         assert held == pytest.approx(i_design, rel=0.005)

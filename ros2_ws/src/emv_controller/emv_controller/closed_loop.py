@@ -50,6 +50,8 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
     runner = core if direction == 'open' else Mirrored(core)
     runner.start(feedforward)
     catch = -1 if direction == 'open' else 1
+    if resistances is not None:   # each coil's correction (ValveEventRunner.corrections)
+        dr_l, dr_u = (r - core.model.coil_resistance() for r in resistances)
     contact, t_leave, trace, after = None, None, [], 0
     for k in range(samples):
         y, i_l, i_u, phi_l, phi_u = sensors.read(sim.state)
@@ -57,9 +59,8 @@ def simulate_event(core, model, *, sample_time=1.0e-4, feedforward=None, directi
         if not (math.isfinite(u_l) and math.isfinite(u_u)):
             raise FloatingPointError(f'controller returned ({u_l}, {u_u}) at k = {k}')
         if resistances is not None:
-            r, top = core.model.coil_resistance(), actuator.supply
-            u_l = corrected(u_l, i_l, resistances[0] - r, top)
-            u_u = corrected(u_u, i_u, resistances[1] - r, top)
+            u_l = corrected(u_l, i_l, dr_l, actuator.supply)
+            u_u = corrected(u_u, i_u, dr_u, actuator.supply)
         u_l, u_u = actuator.apply(u_l), actuator.apply(u_u)
         i_true = model.currents(sim.state)
         trace.append({'k': k, 't': sim.t, 'y': sim.state[0], 'v': sim.state[1],

@@ -78,7 +78,7 @@ class HeldCoils:
         #: per coil: the estimate (Ohm) and its variance; the design's until a hold
         self.resistance = [self.design, self.design]
         self.variance = [math.inf, math.inf]
-        #: holds that gave an estimate, and holds rejected (implausible)
+        #: holds that gave an estimate, and holds rejected (implausible or imprecise)
         self.holds = 0
         self.rejected = 0
         self._coil = None
@@ -100,7 +100,7 @@ class HeldCoils:
         if self._coil is None:
             return
         if not math.isfinite(i):
-            self._coil = None
+            self.abort()
             return
         self._rows.append((float(n), float(u), float(i), float(phi)))
 
@@ -145,10 +145,6 @@ class HeldCoils:
         self.variance[coil] = var if math.isinf(prior) else prior * var / (prior + var)
         self.holds += 1
         return r
-
-    def ratio(self, coil):
-        """Estimated over design resistance of ``coil``."""
-        return self.resistance[coil] / self.design
 
 
 def corrected(u, i, dr, supply):

@@ -2,16 +2,7 @@
 
 hold -> (valve command) -> event: release, preset / open loop, feedback,
 landed -> hold on the new seat.  While holding, the coil of the occupied
-seat gets the model's hold voltage and the other none.
-
-Every voltage leaves with the coil's resistive drop corrected, ``u + (R_hat
-- R) i`` (``R`` the design's resistance, ``R_hat`` the coil's as measured in
-its holds, :class:`emv_controller.coil_resistance.HeldCoils`, ``i`` the
-sample's current): a hot or cold coil then follows the design's electrical
-dynamics, ``dphi/dt = u - R i``, so the core, its estimator and the
-learner, all designed on the design model, meet the coil they were designed
-for; a hold carries the design's holding current and a release starts from
-the design's flux.  An event runs its
+seat gets the model's hold voltage and the other none.  An event runs its
 core (mirrored for closing) on wire samples and records every sample; it
 ends ``post_samples`` after the core reports ``landed`` (a miss, caught, if
 the armature has bounced off the seat by then), or as a miss after
@@ -22,6 +13,15 @@ the target seat is caught on a seat within the same event (phase
 starts from a seat; an event commanded while the seat is unknown catches
 the armature first.  Feedforward is kept per direction and taken at the start of the next
 event of that direction, never inside one.
+
+Every voltage leaves with the coil's resistive drop corrected, ``u + (R_hat
+- R) i`` (``R`` the design's resistance, ``R_hat`` the coil's as measured in
+its holds, :class:`emv_controller.coil_resistance.HeldCoils`, ``i`` the
+sample's current): a hot or cold coil then follows the design's electrical
+dynamics, ``dphi/dt = u - R i``, so the core, its estimator and the
+learner, all designed on the design model, meet the coil they were designed
+for; a hold carries the design's holding current and a release starts from
+the design's flux.
 """
 
 import math
