@@ -10,6 +10,9 @@ if [ -z "${ROS_DISTRO:-}" ] || ! command -v ros2 >/dev/null 2>&1; then
 fi
 # shellcheck disable=SC1091
 source "$_emv_root/ros2_ws/install/setup.bash"
+# the bench's Fast DDS profile (a larger shared-memory port queue, 0.1 s heartbeats:
+# docs/running.md), unless the shell names its own
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$_emv_root/ros2_ws/install/emv_bringup/share/emv_bringup/config/fastdds.xml}
 emv_run() {
   local pkg=$1 exe=$2; shift 2
   if command -v ros2 >/dev/null 2>&1; then

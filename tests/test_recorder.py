@@ -473,3 +473,44 @@ def test_bag_refuses_to_overwrite_and_unknown_types(tmp_path):
     bag.add_topic('/x', 'nosuch_msgs/msg/Thing')
     bag.close()
     assert read_metadata(tmp_path / 'b')['topics_with_message_count'][0]['message_count'] == 0
+
+
+def test_a_stalled_recorder_keeps_the_rare_messages_of_a_flood(ros_context, tmp_path):
+    """A 10 kHz run on two busy CPUs: the recorder's process waits for a CPU while
+    the per-sample topics pour in.  Its shared-memory port then overflows and
+    drops what arrives, the rare records too; with the bench's Fast DDS profile
+    (scripts/env.sh) the port holds the backlog and the heartbeats repair the
+    rest before the writer is gone.  Stalled here with SIGSTOP."""
+    rare = '/emv/cycle_metrics'
+    bag = tmp_path / 'bag'
+    proc = start_recorder(ros_context, bag, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True)
+    node = Node('flood', context=ros_context)
+    flood = node.create_publisher(Float64MultiArray, MEASUREMENT.topic, EMV_QOS)
+    metrics = node.create_publisher(Float64MultiArray, rare, EMV_QOS)
+    msg = wire.message(MEASUREMENT)
+    try:
+        end = time.monotonic() + 15.0
+        while flood.get_subscription_count() == 0 or metrics.get_subscription_count() == 0:
+            assert time.monotonic() < end, 'the recorder did not subscribe'
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGSTOP)
+        for k in range(4000):      # 0.4 s of a 10 kHz loop, one rare message per 40 ms
+            flood.publish(wire.pack(MEASUREMENT, measurement(k), msg=msg))
+            if k % 400 == 0:
+                metrics.publish(Float64MultiArray(data=[float(k // 400)]))
+        proc.send_signal(signal.SIGCONT)
+        for k in range(4000, 8000):   # the flood goes on while the recorder catches up
+            flood.publish(wire.pack(MEASUREMENT, measurement(k), msg=msg))
+        # the supervisor's flush at its exit (ilc_supervisor_node.flush)
+        metrics.wait_for_all_acked(Duration(seconds=2))
+        node.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+            proc.kill()
+            proc.communicate()
+    assert os.environ.get('FASTRTPS_DEFAULT_PROFILES_FILE', '').endswith('fastdds.xml')
+    assert f'{rare}: 10' in out, out[-2000:]

@@ -533,8 +533,11 @@ class SupervisorNode(Node):
         """Wait until every subscriber acknowledged what was published (reliable
         delivery ends with the publisher: the last metrics must reach the recorder)."""
         if self.context.ok():
-            for pub in (self._metrics, self._ff, self._valve):
-                pub.wait_for_all_acked(Duration(seconds=timeout))
+            late = [pub.topic_name for pub in (self._metrics, self._ff, self._valve)
+                    if not pub.wait_for_all_acked(Duration(seconds=timeout))]
+            if late:
+                self.get_logger().warning(f'not acknowledged by every subscriber within '
+                                          f'{timeout} s: {late}')
 
     def status(self):
         """Counters for /diagnostics."""
