@@ -5,7 +5,10 @@ Rebuilds every valve event from the recorded topics alone: the controller's
 computes the same per-cycle figures the supervisor publishes live
 (:func:`emv_ilc.metrics.event_metrics`), so the two can be compared.  A bag
 of real hardware (no truth topics) is analysed as the supervisor does it
-with ``plant_truth:=false``: seats and impacts from /emv/measurement.
+on the driver path (``plant_truth:=false``, ``measurement_seats:=false``):
+seats, departures and impacts from the event records' samples, which hold
+every sample the loop took (the per-sample topics may have lost some), at
+the sample period the inner loop announced in its ready status.
 """
 
 import csv
@@ -17,7 +20,7 @@ from pathlib import Path
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from emv_common.schema import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD, MEASUREMENT,
+from emv_common.schema import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
                                PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_controller.base import seat_of
 from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
@@ -33,7 +36,7 @@ SOFT = 0.1
 #: ``loop``: the real-time loop's last statistics (empty in lock-step); ``coils``: the
 #: controller's last report of the coils' resistances measured in their holds
 Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
-                       'measured plant loop coils')
+                       'plant loop coils')
 # the node whose /diagnostics carry the real-time loop's statistics (loop_*)
 _LOOP_NODE = 'realtime_loop'
 # the inner loop's nodes (lock-step, real time), and their coils' key prefix
@@ -41,18 +44,29 @@ _CONTROLLERS = ('controller_node', _LOOP_NODE)
 _COILS = 'coil_resistance.'
 
 
+def _median_step(records):
+    """The sample period of a bag without the inner loop's ready status: the
+    median step of an event record's stamps (on hardware t is when each sample
+    was taken, so this is near the period, not it)."""
+    # from an event record: the plant re-publishes sample 0 during discovery
+    rows = next((rows for _, rows in records if len(rows) > 1), None)
+    t = EVENT_RECORD.samples.i_t
+    steps = sorted(float(b[t] - a[t]) for a, b in zip(rows, rows[1:])) if rows else [1e-4]
+    # (to 12 digits: a lock-step t = n T gives T itself, as the live nodes have it)
+    return float(f'{steps[len(steps) // 2]:.12g}')
+
+
 def load(bag):
     """Read the topics the analysis needs from the rosbag2 folder ``bag``."""
-    records, contacts, truth, live, ffs, measured = [], [], [], [], [], []
+    records, contacts, truth, live, ffs = [], [], [], [], []
     counts, plant, loop, coils = {}, {}, {}, {}
+    nominal = None     # the inner loop's sample period, as it announced it
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
             counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
         topics = [EVENT_RECORD.topic, PLANT_CONTACT.topic, PLANT_TRUTH.topic,
                   CYCLE_METRICS.topic, FEEDFORWARD.topic, READY, DIAGNOSTICS]
-        if PLANT_TRUTH.topic not in counts:      # hardware: the sensors' view instead
-            topics.append(MEASUREMENT.topic)
         wanted = [c for c in reader.connections if c.topic in topics]
         for conn, _, raw in reader.messages(connections=wanted):
             msg = reader.deserialize(raw, conn.msgtype)
@@ -65,12 +79,12 @@ def load(bag):
                 truth.append((float(d[PLANT_TRUTH.i_t]), float(d[PLANT_TRUTH.i_seat]),
                               float(d[PLANT_TRUTH.i_y]), float(d[PLANT_TRUTH.i_v]),
                               float(d[PLANT_TRUTH.i_f_gas])))
-            elif conn.topic == MEASUREMENT.topic:
-                d = msg.data
-                measured.append((float(d[MEASUREMENT.i_t]), float(d[MEASUREMENT.i_y])))
             elif conn.topic == READY:
                 if msg.name == 'plant_node':
                     plant.update({kv.key: kv.value for kv in msg.values})
+                elif msg.name in _CONTROLLERS:
+                    nominal = next((_number(kv.value) for kv in msg.values
+                                    if kv.key == 'sample_time'), nominal)
             elif conn.topic == DIAGNOSTICS:
                 for status in msg.status:
                     values = {kv.key: kv.value for kv in status.values}
@@ -90,16 +104,8 @@ def load(bag):
                 live.append(dict(zip(METRIC_FIELDS, (float(x) for x in msg.data))))
     truth.sort()
     contacts.sort()
-    measured.sort()
-    # from an event record: the plant re-publishes sample 0 during discovery
-    rows = next((rows for _, rows in records if len(rows) > 1), None)
-    t = EVENT_RECORD.samples.i_t
-    # the median step: on hardware t is when each sample was taken
-    steps = sorted(float(b[t] - a[t]) for a, b in zip(rows, rows[1:])) if rows else [1e-4]
-    # (to 12 digits: a lock-step t = n T gives T itself, as the live nodes have it)
-    sample_time = float(f'{steps[len(steps) // 2]:.12g}')
-    return Run(records, contacts, truth, live, ffs, sample_time, counts, measured, plant, loop,
-               coils)
+    sample_time = nominal if nominal is not None else _median_step(records)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, plant, loop, coils)
 
 
 def _number(text):
@@ -146,9 +152,11 @@ def summarise(run, model='', controller='', device=None):
     ``device``: a fake device's JSON summary (:func:`add_device_truth`)."""
     if run.truth:
         seats = [(t, seat) for t, seat, *_ in run.truth]
-    else:
+    else:   # the sensors' view: every sample of each event is in its record
         y_seat = make_model(model or 'hoffmann2003').y_seat
-        seats = [(t, seat_of(y, y_seat)) for t, y in run.measured]
+        i_t, i_y = EVENT_RECORD.samples.i_t, EVENT_RECORD.samples.i_y
+        seats = sorted((r[i_t], seat_of(r[i_y], y_seat)) for _, rows in run.records
+                       for r in rows)
     gas = {int(m['cycle']): m['gas_force_peak'] for m in run.live_metrics}
     cycles = []
     for header, rows in run.records:
