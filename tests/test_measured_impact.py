@@ -84,3 +84,54 @@ def test_too_coarse_a_sample_says_unknown_never_a_wrong_figure(controller, model
         t, v, seat, bound = impact[0]
         assert v is None or agrees(v, true), (impact, true)
     assert seen >= 1
+
+
+def _driver_bag(path, recs, sample_time, keep):
+    """A bag as a driver run writes it: event records whose stamps are when each
+    sample was taken (a few us off n T), the loop's ready status, and the
+    per-sample topic with only the samples ``keep(k)`` lets through."""
+    import random
+
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from rclpy.serialization import serialize_message
+
+    from emv_bringup.bag import Bag
+    from emv_common import wire
+    from emv_common.schema import MEASUREMENT, READY
+    rnd = random.Random(1)
+    bag = Bag(path)
+    ready = bag.add_topic(READY, 'diagnostic_msgs/msg/DiagnosticStatus')
+    bag.write(ready, 1, serialize_message(DiagnosticStatus(name='realtime_loop', values=[
+        KeyValue(key='sample_time', value=str(sample_time))])))
+    records = bag.add_topic(EVENT_RECORD.topic, 'std_msgs/msg/Float64MultiArray')
+    samples = bag.add_topic(MEASUREMENT.topic, 'std_msgs/msg/Float64MultiArray')
+    for j, rec in enumerate(recs):
+        rows = [list(r) for r in rec.rows]
+        for r in rows:
+            r[S.i_t] += rnd.uniform(-5e-6, 5e-6)
+            if keep(int(r[S.i_n])):
+                m = [r[S.i_n], r[S.i_t], r[S.i_y], r[S.i_i_l], r[S.i_i_u], r[S.i_phi_l],
+                     r[S.i_phi_u]]
+                bag.write(samples, 2 + j, serialize_message(wire.pack(MEASUREMENT, m)))
+        bag.write(records, 2 + j, serialize_message(wire.pack(EVENT_RECORD, rec.header(), rows)))
+    bag.close()
+
+
+def test_analyze_judges_a_driver_bag_by_its_records_at_the_announced_period(tmp_path):
+    """The per-sample topics of a 10 kHz driver run lose samples in the recorder;
+    the event records hold every sample the loop took.  analyze's figures must
+    not depend on what the recorder kept, and switch times are switch indices
+    at the period the loop announced (the supervisor's, live)."""
+    from emv_bringup.analysis import load, summarise
+    T = 1e-4
+    recs = [rec for rec, _ in events('lqr', 'hoffmann2003', T, cycles=2)]
+    figures = []
+    for name, keep in (('all', lambda k: True), ('half', lambda k: k % 2 == 0)):
+        _driver_bag(tmp_path / name, recs, T, keep)
+        run = load(tmp_path / name)
+        assert run.sample_time == T
+        figures.append(summarise(run, model='hoffmann2003')['cycles'])
+    assert figures[0] == figures[1]
+    for c, rec in zip(figures[0], recs):
+        assert c['switch_time'] == rec.header()[EVENT_RECORD.header.i_switch_index] * T
+        assert 2e-3 < c['travel_time'] < 5e-3      # seed 000's travel, from the records
