@@ -181,3 +181,31 @@ def test_the_summary_takes_the_coils_and_the_loop_statistics_from_one_status(tmp
     run = load(tmp_path / 'bag')
     assert run.coils == coils
     assert run.loop == {'missed': 3.0, 'dropped_samples': 0.0}
+
+
+@pytest.mark.parametrize('flux', [True, False])
+def test_a_hold_accumulated_sample_by_sample_equals_faraday_over_the_whole(flux):
+    """The estimate is accumulated in O(1) per sample (the release sample of a
+    10 kHz loop has no time for a 600-sample pass): on a long hold with skipped
+    slots it equals R = (integral(u dt) - dphi) / integral(i dt) taken over
+    the whole record (numpy's trapezoid and interpolation) to rounding."""
+    import numpy as np
+    design = make_model('hoffmann2003')
+    plant = design.scaled(resistance=1.05)
+    hold = _hold(design, plant, Sensors(plant, True, seed=3), 600, flux=flux)
+    n = np.array([k + (k > 200) + 2 * (k > 400) for k in range(len(hold))], float)
+    coils = HeldCoils(design, T, settle=2)
+    coils.begin(0)
+    for k, (u, i, phi) in zip(n, hold):
+        coils.observe(k, u, i, phi)
+    r = coils.end()
+    u, i, phi = (np.array(c)[2:] for c in zip(*hold))
+    if not flux:
+        phi = np.array([design.flux_from_current(x, 0.0) for x in i])
+    t = (n[2:] - n[2]) * T
+    volts = np.concatenate(([0.0], np.cumsum(u[:-1] * np.diff(t))))
+    charge = np.concatenate(([0.0], np.cumsum(0.5 * (i[1:] + i[:-1]) * np.diff(t))))
+    ta, tb = t[:5].mean(), t[-5:].mean()
+    expected = (np.interp(tb, t, volts) - np.interp(ta, t, volts) - phi[-5:].mean()
+                + phi[:5].mean()) / (np.interp(tb, t, charge) - np.interp(ta, t, charge))
+    assert r == pytest.approx(expected, rel=1e-12)

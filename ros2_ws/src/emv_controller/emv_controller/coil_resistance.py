@@ -34,9 +34,9 @@ design's electrical dynamics.  The scalar filter is written by hand (a few
 lines; filterpy's KalmanFilter would add matrices around two numbers).
 """
 
+import bisect
 import math
-
-import numpy as np
+from collections import deque
 
 __all__ = ['DRIFT', 'ENDS', 'HeldCoils', 'corrected']
 
@@ -90,7 +90,7 @@ class HeldCoils:
 
     def begin(self, coil):
         """A hold of ``coil`` (0 lower, 1 upper) starts."""
-        self._coil, self._rows = coil, []
+        self._coil, self._hold = coil, _Hold(self.settle, self.sample_time)
 
     def observe(self, n, u, i, phi):
         """Sample ``n`` of the held coil: the voltage applied from it until the
@@ -102,39 +102,43 @@ class HeldCoils:
         if not math.isfinite(i):
             self.abort()
             return
-        self._rows.append((float(n), float(u), float(i), float(phi)))
+        self._hold.add(float(n), float(u), float(i), float(phi))
 
     def abort(self):
         """The hold ends without an estimate (the seat became unknown)."""
         self._coil = None
 
     def end(self):
-        """The hold ends: fold its estimate in; returns it (Ohm) or None."""
+        """The hold ends: fold its estimate in; returns it (Ohm) or None.
+
+        It runs in the real-time loop's release sample: the hold's integrals
+        and noise were accumulated sample by sample (:class:`_Hold`), so only
+        its ends are left (numpy over a 600-sample hold took 200-300 us there)."""
         coil, self._coil = self._coil, None
-        if coil is None or len(self._rows) - self.settle < MIN_SAMPLES:
+        h = self._hold if coil is not None else None
+        if h is None or h.count < MIN_SAMPLES or not h.charge > 0.0:
             return None
-        n, u, i, phi = np.array(self._rows[self.settle:]).T
-        dt = np.diff(n) * self.sample_time
-        volts = np.concatenate(([0.0], np.cumsum(u[:-1] * dt)))
-        charge = np.concatenate(([0.0], np.cumsum(0.5 * (i[1:] + i[:-1]) * dt)))
-        if not charge[-1] > 0.0:
-            return None
-        noise = _noise2(i)
-        if np.isfinite(phi).all():      # a flux sensor
-            flux_noise2 = _noise2(phi)
-        else:       # the seated flux of the current
-            phi = np.array([self.model.flux_from_current(x, 0.0) for x in i])
-            inductance = np.polyfit(i, phi, 1)[0] if np.ptp(i) > 0.0 else 0.0
+        head, tail = h.head, list(h.tail)
+        noise = h.noise2()
+        if h.flux_sensor:
+            phi_a, phi_b = ([r[4] for r in rows] for rows in (head, tail))
+            flux_noise2 = h.flux_noise2()
+        else:       # the seated flux of the current, at the ends
+            flux = self.model.flux_from_current
+            phi_a, phi_b = ([flux(r[3], 0.0) for r in rows] for rows in (head, tail))
+            # the seated flux's slope over the hold's currents turns their noise into flux
+            lo, hi = h.i_min, h.i_max
+            inductance = (flux(hi, 0.0) - flux(lo, 0.0)) / (hi - lo) if hi > lo else 0.0
             flux_noise2 = inductance * inductance * noise
         # between the mean times of the first and the last ENDS samples, where
         # their averages stand (the ends' noise averaged down)
-        t = (n - n[0]) * self.sample_time
-        ta, tb = t[:ENDS].mean(), t[-ENDS:].mean()
-        q = np.interp(tb, t, charge) - np.interp(ta, t, charge)
-        r = float((np.interp(tb, t, volts) - np.interp(ta, t, volts)
-                   - phi[-ENDS:].mean() + phi[:ENDS].mean()) / q)
+        ta = sum(r[0] for r in head) / ENDS
+        tb = sum(r[0] for r in tail) / ENDS
+        q = _interp(tb, tail, 2) - _interp(ta, head, 2)
+        r = (_interp(tb, tail, 1) - _interp(ta, head, 1)
+             - sum(phi_b) / ENDS + sum(phi_a) / ENDS) / q
         # the current's noise through the charge, both ends' through the flux
-        var = (r * r * noise * float(np.sum(dt * dt)) + 2.0 * flux_noise2 / ENDS) / (q * q)
+        var = (r * r * noise * h.sum_dt2 + 2.0 * flux_noise2 / ENDS) / (q * q)
         if not (PLAUSIBLE[0] <= r / self.design <= PLAUSIBLE[1]
                 and math.sqrt(var) <= PRECISION * self.design):
             self.rejected += 1
@@ -147,6 +151,59 @@ class HeldCoils:
         return r
 
 
+class _Hold:
+    """One hold's record, accumulated a sample at a time in O(1): the voltage's
+    and the current's integrals (from the first sample after ``settle``), the
+    sums of squared second differences of current and flux, and the first and
+    last :data:`ENDS` samples as ``(t, volts, charge, i, phi)`` (t from the
+    first sample, in seconds)."""
+
+    def __init__(self, settle, sample_time):
+        self.skip = settle
+        self.sample_time = sample_time
+        self._n0 = None
+        self.count = 0
+        self.head, self.tail = [], deque(maxlen=ENDS)
+        self.volts = self.charge = self.sum_dt2 = 0.0
+        self.i_min, self.i_max = math.inf, -math.inf
+        self.flux_sensor = True
+        self._last = None                 # (t, u, i) of the last sample
+        self._d2 = [0.0, 0, None, None]   # current: sum of squares, count, last two
+        self._f2 = [0.0, 0, None, None]   # flux the same
+
+    def add(self, n, u, i, phi):
+        if self.skip:
+            self.skip -= 1
+            return
+        if self._n0 is None:
+            self._n0 = n
+        t = (n - self._n0) * self.sample_time
+        if self._last is not None:
+            t0, u0, i0 = self._last
+            dt = t - t0
+            self.sum_dt2 += dt * dt
+            self.volts += u0 * dt
+            self.charge += 0.5 * (i + i0) * dt
+        self._last = (t, u, i)
+        self.count += 1
+        self.i_min, self.i_max = min(self.i_min, i), max(self.i_max, i)
+        _second_difference(self._d2, i)
+        if self.flux_sensor and math.isfinite(phi):
+            _second_difference(self._f2, phi)
+        else:
+            self.flux_sensor = False
+        row = (t, self.volts, self.charge, i, phi)
+        if len(self.head) < ENDS:
+            self.head.append(row)
+        self.tail.append(row)
+
+    def noise2(self):
+        return _white(self._d2)
+
+    def flux_noise2(self):
+        return _white(self._f2)
+
+
 def corrected(u, i, dr, supply):
     """``u + dr i`` within plus/minus ``supply``: with ``dr`` a coil's measured
     resistance less the design's, the coil follows the design's dynamics.  A
@@ -156,8 +213,27 @@ def corrected(u, i, dr, supply):
     return min(max(u + dr * i, -supply), supply)
 
 
-def _noise2(x):
+def _second_difference(acc, x):
+    """Fold ``x`` into ``acc`` = [sum of squared second differences, their
+    count, the value before the last, the last]."""
+    if acc[2] is not None:
+        d = x - 2.0 * acc[3] + acc[2]
+        acc[0] += d * d
+        acc[1] += 1
+    acc[2], acc[3] = acc[3], x
+
+
+def _white(acc):
     """Variance of the white noise on a smooth sequence, from its second
     differences (a slope or a slow curve does not count)."""
-    d = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    return float(np.mean(d * d)) / 6.0 if len(d) else 0.0
+    return acc[0] / (6.0 * acc[1]) if acc[1] else 0.0
+
+
+def _interp(t, rows, column):
+    """``column`` of ``rows`` (in time order, time first) linearly at ``t``, as
+    numpy.interp within them."""
+    j = bisect.bisect_right(rows, t, key=lambda r: r[0]) - 1
+    if j >= len(rows) - 1:
+        return rows[-1][column]
+    a, b = rows[j], rows[j + 1]
+    return a[column] + (t - a[0]) / (b[0] - a[0]) * (b[column] - a[column])
