@@ -193,8 +193,11 @@ elif [ $driver = true ] || [ $realtime = true ]; then   # one real-time loop: ha
         --summary "$fake_summary" --priority 50 --cpu "$fake_cpu" \
         --calibration "$root/ros2_ws/install/emv_plant/share/emv_plant/config/calibration_example.yaml"
       for _ in $(seq 100); do [ -f "$sysfs_root/fake_device.ready" ] && break; sleep 0.1; done
-      # the fake's H-bridge and ADC range; a watchdog that tolerates this machine's rclpy spikes
-      loop_args+=(-p direction:=sysfs -p current_limit:=24.0 -p watchdog_timeout:=0.25)
+      # the fake's H-bridge and ADC range; its ADC shows the state of its step
+      # boundary before the read (1.1 samples old, docs/realtime.md); a watchdog that
+      # tolerates this machine's rclpy spikes
+      loop_args+=(-p direction:=sysfs -p current_limit:=24.0 -p measurement_delay:=1
+                  -p watchdog_timeout:=0.25)
     fi
     [ -n "$sysfs_root" ] && loop_args+=(-p "root:=$sysfs_root")
     # the guard (README, Safety) runs the loop as its child, reads its outputs from these

@@ -228,6 +228,21 @@ class ExtendedKalman:
         """The state after the last :meth:`predict` (``state_names`` order, a list)."""
         return self._x.tolist() if self._kernels is not None else list(self._x)
 
+    def ahead(self, inputs):
+        """The state after one sample per ``(u_l, u_u)`` of ``inputs``, the filter
+        left where it is (a look-ahead over an I/O delay; ``state_names`` order)."""
+        if self._kernels is not None:
+            x, p, seat = self._x.copy(), self._p.copy(), self.seat
+            for u_l, u_u in inputs:
+                seat = self._kernels.ekf_predict(x, p, seat, u_l, u_u, self._ep)
+            return x.tolist()
+        saved = self._x, self._p, self.seat
+        for u in inputs:
+            self.predict(*u)
+        x = list(self._x)
+        self._x, self._p, self.seat = saved
+        return x
+
     def predict(self, u_l, u_u):
         """Propagate over one sample with ``u_l``, ``u_u`` (V) held."""
         if self._kernels is not None:

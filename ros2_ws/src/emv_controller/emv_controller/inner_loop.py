@@ -82,7 +82,7 @@ class InnerLoop:
     it in :attr:`rejected`.
     """
 
-    def __init__(self, p, log, command_delay=0):
+    def __init__(self, p, log, command_delay=0, measurement_delay=0):
         model = make_model(p['model'])
         supply = p['supply_voltage'] or model.default_supply
         self.params = dict(p, supply_voltage=supply)
@@ -90,11 +90,15 @@ class InnerLoop:
         t0 = time.monotonic()
         cls = find_core(p['controller'])
         self.compiled = p['compiled'] and getattr(cls, 'has_kernels', False)
-        # the hardware's command delay, where the core predicts over it (else it
-        # runs as in lock-step; posflux holds soft landings under a sample of it)
+        # the hardware's command and measurement delays, where the core predicts
+        # over them (else it runs as in lock-step; posflux holds soft landings
+        # under a sample of either)
         takes = getattr(cls, 'takes_command_delay', False) and p['estimator'] != OWN_OBSERVER
         self.command_delay = command_delay if takes else 0
-        options = {'command_delay': self.command_delay} if self.command_delay else {}
+        self.measurement_delay = measurement_delay if takes else 0
+        options = {name: delay for name, delay in (('command_delay', self.command_delay),
+                                                   ('measurement_delay', self.measurement_delay))
+                   if delay}
         try:
             core = make_controller(p['controller'], model, p['sample_time'], supply,
                                    p['estimator'],
@@ -132,7 +136,8 @@ class InnerLoop:
                 'sample_time': self.params['sample_time'],
                 'supply_voltage': self.params['supply_voltage'],
                 'hold_voltage': self.runner.u_hold, 'design_time': self.design_time,
-                'compiled': self.compiled}
+                'compiled': self.compiled, 'command_delay': self.command_delay,
+                'measurement_delay': self.measurement_delay}
 
     def coil_status(self):
         """The coils' resistances as measured in their holds, for /diagnostics

@@ -187,6 +187,16 @@ class LinearKalman:
         x = self._x
         return [x[0] + self._y0, x[1], x[2] + self._c0, x[3]]
 
+    def ahead(self, inputs):
+        """The state after one sample per ``(u_l, u_u)`` of ``inputs``, the filter
+        left where it is (see ExtendedKalman.ahead)."""
+        saved = self._x
+        for u in inputs:
+            self.predict(*u)
+        x = self.predicted_state()
+        self._x = saved
+        return x
+
     def predict(self, u_l, u_u):
         """x = A x + B (u_l - u0, u_u)."""
         a, b, x = self._ad, self._bd, self._x

@@ -22,6 +22,7 @@ state feedback.
 """
 
 import math
+from collections import deque
 from operator import mul
 
 import control
@@ -127,6 +128,13 @@ class LQRObserverController(EventController):
         for computation delay in digital control; the designs lose their
         soft landing at one sample of each delay, docs/realtime.md).  Only
         with an estimator.
+    measurement_delay : int
+        Samples (0 or 1) by which a reading is older than its sample: 1 where
+        the ADC shows the state of the sample before (the fake device's age is
+        1.1 samples).  The estimator then corrects the state of that sample
+        with it and propagates under the voltages applied since, to this
+        sample (committed) and on over the command delay (a look-ahead that
+        leaves the filter where it is).  Only with an estimator.
     """
 
     name = 'lqr'
@@ -136,7 +144,7 @@ class LQRObserverController(EventController):
     def __init__(self, model, sample_time, supply_voltage, y_fb=None, q=1.0, r=1.0,
                  observer_factor=4.0, u_pre=None, beyond=10.0e-6, recatch_gap=5.0e-5,
                  turn_switch=True, estimator='luenberger', estimator_options=None,
-                 compiled=False, command_delay=0):
+                 compiled=False, command_delay=0, measurement_delay=0):
         super().__init__(model, sample_time, supply_voltage)
         estimator_options = dict(LANDING_ESTIMATOR if estimator_options is None
                                  else estimator_options)
@@ -150,12 +158,16 @@ class LQRObserverController(EventController):
             estimator_options['compiled'] = True
         self.estimator = None if estimator == 'luenberger' else make_estimator(
             estimator, model, sample_time, **estimator_options)
-        if command_delay not in (0, 1):
-            raise ValueError(f'command_delay must be 0 or 1 samples, got {command_delay!r}')
-        if command_delay and self.estimator is None:
-            raise ValueError("command_delay=1 needs an estimator (ekf, kalman): the paper's "
-                             "observer takes the measured position as an input every sample")
+        for name, delay in (('command_delay', command_delay),
+                            ('measurement_delay', measurement_delay)):
+            if delay not in (0, 1):
+                raise ValueError(f'{name} must be 0 or 1 samples, got {delay!r}')
+            if delay and self.estimator is None:
+                raise ValueError(f"{name}=1 needs an estimator (ekf, kalman): the paper's "
+                                 "observer takes the measured position as an input every "
+                                 "sample")
         self.command_delay = int(command_delay)
+        self.measurement_delay = int(measurement_delay)
         lin = linearise_at_contact(model)
         self.lin = lin
         # hot-path floats: each attribute chain costs ~0.1 us of the 10 us budget
@@ -194,14 +206,17 @@ class LQRObserverController(EventController):
         self.force_steps = None
         #: the estimator tracks a force: the runner may feed its steps forward
         self.force_feedforward = 'force' in getattr(self.estimator, 'augment', ())
+        # the observer's state at each release: the armature rests on the upper
+        # seat, the lower coil is unenergised (with zero inputs x_hat = Cd z)
+        x0 = (model.y_seat - lin.y0, 0.0, -lin.c0)
+        self._z_seated = tuple(float(v) for v in np.linalg.solve(np.array(self._cd),
+                                                                 np.array(x0)))
         self.start()
 
     def start(self, feedforward=None):
         """Reset observer and phase for an event released at k = 0."""
         super().start(feedforward)
-        # the armature rests on the upper seat, the lower coil is unenergised
-        x0 = (self.model.y_seat - self.lin.y0, 0.0, -self.lin.c0)
-        self._z = self._state_from_estimate(x0)
+        self._z = self._z_seated
         if self.estimator is not None:    # held by the upper coil, as between events
             self.estimator.reset(self.model.seated_state(1, self.u_hold))
         self._near = 0
@@ -210,14 +225,14 @@ class LQRObserverController(EventController):
         self._holding = False
         self._planned_landing = 0
         # (held as between events: the upper coil at its hold voltage)
-        self._last_u = (0.0, self.u_hold) if self.command_delay else (0.0, 0.0)
+        delays = self.command_delay + self.measurement_delay
+        self._last_u = (0.0, self.u_hold) if delays else (0.0, 0.0)
+        #: the voltages applied from the sample the last reading shows up to the
+        #: one the next command starts in (the last ``delays`` commands)
+        self._applied = deque([self._last_u] * delays, maxlen=delays)
         self._ramp_from = None      # the hover pull-in's first voltage
         if self.force_steps is not None:
             self.force_steps.begin()
-
-    def _state_from_estimate(self, x):
-        # with zero inputs x_hat = Cd z, so z = Cd^-1 x_hat
-        return tuple(float(v) for v in np.linalg.solve(np.array(self._cd), np.array(x)))
 
     def _preset(self, k):
         ff = self.feedforward
@@ -266,6 +281,9 @@ class LQRObserverController(EventController):
         sample's voltage is chosen."""
         if self.estimator is not None:
             e = self.estimator.correct_state(s)
+            if self.measurement_delay:   # the reading shows the sample before: on to this one
+                self.estimator.predict(*self._applied[0])
+                e = self.estimator.predicted_state()
             return [e[0] - self._y0, e[1], e[2] - self._c0]
         z, dd, y_dev = self._z, self._dd, s.y - self._y0
         self._cz = [sum(self._cd[i][j] * z[j] for j in range(3)) for i in range(3)]
@@ -277,8 +295,11 @@ class LQRObserverController(EventController):
         until then (the last command), and its prediction returned."""
         if not self.command_delay:
             return x_hat
-        self.estimator.predict(*self._last_u)
-        e = self.estimator.predicted_state()
+        if self.measurement_delay:
+            e = self.estimator.ahead((self._applied[-1],))
+        else:
+            self.estimator.predict(*self._last_u)
+            e = self.estimator.predicted_state()
         return [e[0] - self._y0, e[1], e[2] - self._c0]
 
     def _feedback(self, y_r, x_hat, s):
@@ -295,7 +316,7 @@ class LQRObserverController(EventController):
         """Feed the applied voltages to the observer; the estimate after them."""
         u_dev = u_l - self.u_eq
         if self.estimator is not None:
-            if not self.command_delay:     # (else propagated in _ahead)
+            if not (self.command_delay or self.measurement_delay):   # (else done above)
                 self.estimator.predict(u_l, u_u)
             return x_hat
         z, dd, y_dev = self._z, self._dd, s.y - self._y0
@@ -377,6 +398,7 @@ class LQRObserverController(EventController):
         self.signals = {'y_hat': y_hat, 'v_hat': x_hat[1], 'c_hat': x_hat[2] + self._c0,
                         'y_d': y_d, 'y_r': y_r}
         self._last_u = (u_l, u_u)
+        self._applied.append(self._last_u)
         return u_l, u_u
 
     def skip(self, samples):
@@ -385,7 +407,8 @@ class LQRObserverController(EventController):
         input every sample and is not propagated."""
         if self.estimator is not None:
             for _ in range(samples):
-                self.estimator.predict(*self._last_u)
+                self.estimator.predict(*(self._applied[0] if self._applied else self._last_u))
+                self._applied.append(self._last_u)
 
     def closed_loop(self):
         """Discrete linearised feedback loop from ``y_r`` to ``y`` (deviations).

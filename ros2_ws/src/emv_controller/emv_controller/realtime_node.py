@@ -107,8 +107,9 @@ class RealtimeLoopNode(Node):
         #: (level, text) lines for the publisher thread to log (see the module docstring)
         self._lines = deque()
         self._log = leveled_log(self, _LOG_THROTTLE, sink=self._hand_off)
-        # (the driver's command_delay: the controller predicts over it)
-        self.loop = InnerLoop(inner_p, self._log, hw_p.get('command_delay', 0))
+        # (the driver's command and measurement delays: the controller predicts over them)
+        self.loop = InnerLoop(inner_p, self._log, hw_p.get('command_delay', 0),
+                              hw_p.get('measurement_delay', 0))
         link = Link.from_environment() if loop_p['hardware'] == 'driver' else None
         self.hardware = make(hw_p, lambda text: self._hand_off('error', text), link)
         self.simulated = hasattr(self.hardware, 'truth')

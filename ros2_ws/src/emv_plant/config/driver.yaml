@@ -18,6 +18,7 @@
     pwm_polarity: normal
     max_duty: 1.0
     command_delay: 1             # a command acts from the next sample: lqr predicts over it
+    measurement_delay: 0         # 1 where the ADC shows the sample before (the fake device)
     direction: none              # none | sysfs | gpiod (H-bridge direction lines)
     direction_line_l: 0
     direction_line_u: 1

@@ -45,6 +45,10 @@ PARAMETERS = (
          'samples after which a command acts: 1 where it is written after the read and '
          'update of its sample and the PWM takes it at its next period; lqr with an '
          "estimator then predicts over it (docs/realtime.md)"),
+    Spec('measurement_delay', 0, '0 | 1', one_of(0, 1),
+         'samples by which a reading is older than its sample: 1 where the ADC converts '
+         'at the PWM period before the read (the fake device: 1.1 samples); lqr with an '
+         'estimator then corrects the state of that sample and predicts on from it'),
     Spec('direction', 'none', ' | '.join(BACKENDS), one_of(*BACKENDS),
          'H-bridge direction lines: none (negative commands give 0 V), sysfs GPIO, gpiod'),
     Spec('direction_line_l', 0, 'integer >= 0', _int_in(0, 1 << 16),
