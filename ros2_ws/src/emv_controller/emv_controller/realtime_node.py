@@ -81,6 +81,11 @@ LOOP_PARAMETERS = (
 )
 # the GIL switch interval (s): another thread never holds the loop off longer
 _SWITCH_INTERVAL = 5.0e-5
+# the shortest sample period (s) at which the helpers share the loop's CPU: at
+# 20 kHz the loop's own work (read 28-35 us, update, write, publish) fills its
+# 50 us, a helper beside it never ran, and the graph never saw the loop's
+# writers matched
+_SHARED_CPU_PERIOD = 1.0e-4
 _LOG_THROTTLE = 1.0
 # share of the driver's current_limit at which the voltages stop raising the current
 _CURRENT_MARGIN = 0.85
@@ -238,14 +243,16 @@ class RealtimeLoopNode(Node):
             self.get_logger().warning(f"{what} not on CPU {self.params['cpu']}: {err}")
 
     def _helper(self, what):
-        """A thread that takes the GIL beside the loop: just below it, on its CPU.
+        """A thread that takes the GIL beside the loop: just below it, on its CPU
+        where the loop leaves it time (periods of ``_SHARED_CPU_PERIOD`` and more).
 
         On another CPU a higher-priority process (the fake device at the loop's
         priority) preempts it while it holds the GIL, and the loop waits for it;
         on the loop's CPU the loop preempts it, and it hands the GIL back at once.
         """
         self._realtime(what, self._helper_priority)
-        self._pin(what)
+        if self.params['sample_time'] >= _SHARED_CPU_PERIOD:
+            self._pin(what)
 
     def _run(self):
         sys.setswitchinterval(_SWITCH_INTERVAL)
