@@ -2,6 +2,8 @@
 plant's true impacts: within 10 % or 0.02 m/s, whichever is larger, or
 unknown; never a soft figure for a hard impact."""
 
+from collections import deque
+
 import pytest
 
 from emv_common.parameters import check_specs
@@ -15,23 +17,29 @@ from emv_plant.plant import Plant
 S = EVENT_RECORD.samples
 
 
-def events(controller, model, sample_time, cycles=6, **plant):
-    """``[(record, true impact velocity or None)]`` of a lock-step run."""
+def events(controller, model, sample_time, cycles=6, delays=0, **plant):
+    """``[(record, true impact velocity or None)]`` of a lock-step run; with
+    ``delays`` 1 each reading reaches the loop and each command the coils a
+    sample late, as on the fake device, and the loop is told both."""
     p = parameters.check(dict({'model': model, 'sample_time': sample_time}, **plant))
     sim = Plant(p)
     inner = InnerLoop(check_specs(inner_loop.PARAMETERS, {
         'controller': controller, 'model': model, 'sample_time': sample_time,
         'auto_cycles': cycles, 'auto_interval': 0.005,
-        'max_event_samples': round(0.02 / sample_time)}), lambda level, text: None)
+        'max_event_samples': round(0.02 / sample_time)}), lambda level, text: None,
+        command_delay=delays, measurement_delay=delays)
+    seen, held = deque(maxlen=delays + 1), deque([(0.0, 0.0)] * delays)
     contacts, out = [], []
     for _ in range(round(cycles * 0.05 / sample_time)):    # 50 ms of plant time per event
         if inner.events >= cycles:
             break
-        m = sim.measurement()
+        seen.append(sim.measurement())
+        m = tuple(seen[-1][:2]) + tuple(seen[0][2:])    # this sample's n and t, old readings
         if not inner.synced:
             inner.resync(m[2])
-        (u_l, u_u), rec = inner.step(m)
-        contacts += sim.command(m[0], u_l, u_u)
+        u, rec = inner.step(m)
+        held.append(u)
+        contacts += sim.command(seen[-1][0], *held.popleft())
         if rec is not None:
             inner.finished(rec)
             t0, t1 = rec.rows[0][S.i_t], rec.rows[-1][S.i_t]
@@ -66,6 +74,24 @@ def test_the_sensors_figure_matches_the_true_impact(controller, model, sample_ti
             given += 1
             assert agrees(impact[0][1], true), (impact, true)
     assert given >= told
+
+
+def test_an_estimate_a_sample_ahead_of_the_readings_tells_the_impact():
+    """lqr predicting over a reading a sample old (the fake device): its
+    estimate reaches the seat a sample before the readings do.  The contact
+    taken from either tells the impact in most events, within the tolerance;
+    from the readings alone the last sample "in flight" is one the estimate
+    has already landed in."""
+    given = {True: [], False: []}
+    for rec, true in events('lqr', 'hoffmann2003', 1e-4, cycles=8, delays=1)[1:]:
+        y_seat = abs(rec.rows[0][S.i_y])
+        for ahead in given:
+            impact = measured_impact(rec.header(), rec.rows, y_seat, sample_time=1e-4,
+                                     estimate_ahead=ahead)
+            if impact and impact[0][1] is not None and true is not None:
+                given[ahead].append((impact[0][1], true))
+    assert all(agrees(v, true) for v, true in given[True]), given[True]
+    assert len(given[True]) >= 4 > len(given[False])
 
 
 @pytest.mark.parametrize('controller, model, sample_time', [

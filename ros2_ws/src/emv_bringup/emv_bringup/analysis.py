@@ -34,9 +34,10 @@ SOFT = 0.1
 #: what a bag holds for analysis; ``plant``: the plant node's ready summary (its
 #: deviation from the design model among it) and its last reported resistance factor;
 #: ``loop``: the real-time loop's last statistics (empty in lock-step); ``coils``: the
-#: controller's last report of the coils' resistances measured in their holds
+#: controller's last report of the coils' resistances measured in their holds;
+#: ``estimate_ahead``: the inner loop predicted over a measurement delay
 Run = namedtuple('Run', 'records contacts truth live_metrics feedforwards sample_time counts '
-                       'plant loop coils')
+                       'plant loop coils estimate_ahead')
 # the node whose /diagnostics carry the real-time loop's statistics (loop_*)
 _LOOP_NODE = 'realtime_loop'
 # the inner loop's nodes (lock-step, real time), and their coils' key prefix
@@ -61,6 +62,7 @@ def load(bag):
     records, contacts, truth, live, ffs = [], [], [], [], []
     counts, plant, loop, coils = {}, {}, {}, {}
     nominal = None     # the inner loop's sample period, as it announced it
+    ahead = False
     store = get_typestore(Stores.ROS2_JAZZY)
     with AnyReader([Path(bag)], default_typestore=store) as reader:
         for c in reader.connections:
@@ -83,8 +85,10 @@ def load(bag):
                 if msg.name == 'plant_node':
                     plant.update({kv.key: kv.value for kv in msg.values})
                 elif msg.name in _CONTROLLERS:
-                    nominal = next((_number(kv.value) for kv in msg.values
-                                    if kv.key == 'sample_time'), nominal)
+                    values = {kv.key: kv.value for kv in msg.values}
+                    if 'sample_time' in values:
+                        nominal = _number(values['sample_time'])
+                    ahead = values.get('measurement_delay') == '1'
             elif conn.topic == DIAGNOSTICS:
                 for status in msg.status:
                     values = {kv.key: kv.value for kv in status.values}
@@ -105,7 +109,8 @@ def load(bag):
     truth.sort()
     contacts.sort()
     sample_time = nominal if nominal is not None else _median_step(records)
-    return Run(records, contacts, truth, live, ffs, sample_time, counts, plant, loop, coils)
+    return Run(records, contacts, truth, live, ffs, sample_time, counts, plant, loop, coils,
+               ahead)
 
 
 def _number(text):
@@ -162,8 +167,8 @@ def summarise(run, model='', controller='', device=None):
     for header, rows in run.records:
         event = int(header[EVENT_RECORD.header.i_event])
         t_leave = leave_time(seats, -event, rows[0][EVENT_RECORD.samples.i_t]) if rows else None
-        contacts = run.contacts if run.truth else measured_impact(header, rows, y_seat,
-                                                                  sample_time=run.sample_time)
+        contacts = run.contacts if run.truth else measured_impact(
+            header, rows, y_seat, sample_time=run.sample_time, estimate_ahead=run.estimate_ahead)
         m = event_metrics(header, rows, run.sample_time, contacts, t_leave,
                           gas.get(int(header[0]), 0.0))
         cycles.append(m)

@@ -120,9 +120,12 @@ class ReadyWatch:
         """Instance id of node ``name``'s last ready status, or None."""
         return self.ready.get(name, (None,))[0]
 
+    def summary(self, name):
+        """Node ``name``'s last ready summary (key -> text), empty if none."""
+        return self.ready.get(name, (None, {}))[1]
+
     def matched(self, name):
         """topic -> readers matched by that output of node ``name``, as its last
         status reports them (empty for a node that reports none)."""
-        summary = self.ready.get(name, (None, {}))[1]
-        return {key[len(MATCHED):]: int(value) for key, value in summary.items()
+        return {key[len(MATCHED):]: int(value) for key, value in self.summary(name).items()
                 if key.startswith(MATCHED)}

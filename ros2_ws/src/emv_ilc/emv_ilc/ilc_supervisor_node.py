@@ -296,8 +296,12 @@ class SupervisorNode(Node):
         if not self._per_sample:
             for r in rows:          # the seats from the record's positions
                 self._on_sample(r[_S.i_n], r[_S.i_t], seat_of(r[_S.i_y], self._y_seat))
+        # a controller predicting over a measurement delay has its estimate a sample ahead
+        ahead = self.ready.summary(self.params['controller_node']).get(
+            'measurement_delay') == '1'
         contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
-            header, rows, self._y_seat, sample_time=self.params['sample_time'])
+            header, rows, self._y_seat, sample_time=self.params['sample_time'],
+            estimate_ahead=ahead)
         m = self.sup.record(header, rows, contacts, list(self.truth))
         if m is None:
             return self._reject('unexpected_record', f'cycle {header[0]:.0f}, event '

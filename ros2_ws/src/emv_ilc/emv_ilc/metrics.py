@@ -57,7 +57,8 @@ _OFF_SEAT = 0.2e-3
 _LANDED = 3
 
 
-def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
+def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None,
+                    estimate_ahead=False):
     """``[(t, v, seat, bound)]`` of the event's impact as the sensors saw it, or ``[]``.
 
     Without a simulator's /emv/plant_contact (real hardware).  The contact
@@ -74,6 +75,12 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
     honestly: ``v`` is None (unknown), never a guess.  (Without the position
     check, the estimates of a 10 kHz loop on the fake device were 15-70 % off
     its true impacts: measurements a varying part of a sample old.)
+
+    ``estimate_ahead``: the estimate runs a sample ahead of the readings (a
+    core that predicts over a measurement delay); the contact sample is then
+    the first at which the reading or the estimate is at the seat, else the
+    last sample "in flight" by the reading is one the estimate has already
+    landed in (on the fake device: the figure unknown in 37-40 of 40 events).
     """
     event = int(header[H.i_event])
     dt = sample_time or (rows[1][S.i_t] - rows[0][S.i_t] if len(rows) > 1 else 0.0)
@@ -87,6 +94,8 @@ def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None):
     closest = math.inf            # nearest approach to the target seat so far (m)
     for k in range(1, len(rows)):
         left = y_seat - event * rows[k][S.i_y]
+        if estimate_ahead and math.isfinite(rows[k][S.i_y_hat]):
+            left = min(left, y_seat - event * rows[k][S.i_y_hat])
         if left > gap:
             if closest < _NEAR and left > closest + _TURNED:
                 # it came near the seat and turned back between samples: a touch the
