@@ -23,7 +23,8 @@ from rosbags.typesys import Stores, get_typestore
 from emv_common.schema import (CYCLE_METRICS, DIAGNOSTICS, EVENT_RECORD, FEEDFORWARD,
                                PLANT_CONTACT, PLANT_TRUTH, READY)
 from emv_controller.base import seat_of
-from emv_ilc.metrics import METRIC_FIELDS, event_metrics, leave_time, measured_impact
+from emv_ilc.metrics import (METRIC_FIELDS, estimate_ahead, event_metrics, leave_time,
+                             measured_impact)
 from emv_plant.models import make_model
 
 __all__ = ['Run', 'SOFT', 'add_device_truth', 'arrivals', 'load', 'summarise', 'write_outputs']
@@ -88,7 +89,7 @@ def load(bag):
                     values = {kv.key: kv.value for kv in msg.values}
                     if 'sample_time' in values:
                         nominal = _number(values['sample_time'])
-                    ahead = values.get('measurement_delay') == '1'
+                    ahead = estimate_ahead(values)
             elif conn.topic == DIAGNOSTICS:
                 for status in msg.status:
                     values = {kv.key: kv.value for kv in status.values}

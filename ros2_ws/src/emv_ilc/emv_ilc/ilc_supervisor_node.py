@@ -37,7 +37,7 @@ from emv_common.wire import EMV_QOS
 from emv_controller import inner_loop
 from emv_controller.base import seat_of
 from emv_ilc.learners import SETTINGS
-from emv_ilc.metrics import METRIC_FIELDS, measured_impact
+from emv_ilc.metrics import METRIC_FIELDS, estimate_ahead, measured_impact
 from emv_ilc.supervisor import Supervisor
 from emv_plant.models import MODELS, make_model
 from emv_plant.parameters import SHARED
@@ -296,12 +296,9 @@ class SupervisorNode(Node):
         if not self._per_sample:
             for r in rows:          # the seats from the record's positions
                 self._on_sample(r[_S.i_n], r[_S.i_t], seat_of(r[_S.i_y], self._y_seat))
-        # a controller predicting over a measurement delay has its estimate a sample ahead
-        ahead = self.ready.summary(self.params['controller_node']).get(
-            'measurement_delay') == '1'
         contacts = list(self.contacts) if self.params['plant_truth'] else measured_impact(
             header, rows, self._y_seat, sample_time=self.params['sample_time'],
-            estimate_ahead=ahead)
+            estimate_ahead=estimate_ahead(self.ready.summary(self.params['controller_node'])))
         m = self.sup.record(header, rows, contacts, list(self.truth))
         if m is None:
             return self._reject('unexpected_record', f'cycle {header[0]:.0f}, event '

@@ -15,7 +15,8 @@ import numpy
 from emv_common.schema import CYCLE_METRICS, EVENT_RECORD
 from emv_controller.base import LANDED_GAP
 
-__all__ = ['METRIC_FIELDS', 'event_metrics', 'leave_time', 'measured_impact']
+__all__ = ['METRIC_FIELDS', 'estimate_ahead', 'event_metrics', 'leave_time',
+           'measured_impact']
 
 S = EVENT_RECORD.samples
 H = EVENT_RECORD.header
@@ -55,6 +56,12 @@ _NEAR, _TURNED = 0.5e-3, 0.1e-3
 _OFF_SEAT = 0.2e-3
 # the core's phase index from which v_hat is no estimate of the flight (landed)
 _LANDED = 3
+
+
+def estimate_ahead(summary):
+    """A controller's ready summary (key -> text) says that it predicts over a
+    measurement delay: its estimate runs a sample ahead of the readings."""
+    return summary.get('measurement_delay') == '1'
 
 
 def measured_impact(header, rows, y_seat, gap=LANDED_GAP, sample_time=None,
