@@ -62,6 +62,11 @@ def test_a_client_gets_each_event_and_cycle_by_field_name(ros_context):
         bad.layout.dim[1].label = 'k,n,t'
         time.sleep(0.01)                     # not skipped: 1 ms after the last event at most
         spin_until(ex, lambda: malformed.get_subscription_count() >= 2)   # live, listener
+        # and the live node's reader has matched it too: a writer that sees the
+        # reader first can send before the reader knows it (lost under load)
+        live_records = next(sub for sub in live.subscriptions
+                            if sub.topic_name == EVENT_RECORD.topic)
+        spin_until(ex, lambda: live_records.get_publisher_count() >= 2)   # controller, it
         malformed.publish(bad)
         rows = sum(len(r) for _, r in records)
         spin_until(ex, lambda: live.rejected == 1 and
