@@ -7,7 +7,7 @@
   512 messages by default.  On a 10 kHz run the per-sample topics fill the
   recorder's port while its threads wait for a CPU, and a full port drops what
   arrives, the rare event records and valve commands too; their repairs then
-  compete with the same flood.  16384 places hold more than a second of it.
+  compete with the same flood.  16384 places hold 0.8 s of 20,000 messages/s.
   Heartbeats every 0.1 s (default 3 s): a reliable writer learns of a missing
   sample and of the acknowledgements that end a node's flush at exit in time.
 -->
